@@ -1,0 +1,1 @@
+"""From uploaded files (RAW, posterised images, sidecars) to calibrated measurements and contours."""

@@ -1,0 +1,1 @@
+"""From a measurement and a forward model to phase-function fits and posteriors."""

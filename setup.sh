@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# One-step set-up of slabfit on a fresh Debian 12 (bookworm) machine.
+#
+#  * system packages: libllvm19 (Dr.Jit's LLVM backend aborts the process with
+#    Debian's default libLLVM 14/15, see renderer/variant.py)
+#  * a virtual environment in .venv with slabfit and its dev extras
+#
+# Re-running is cheap: apt and pip skip what is already there.
+set -euo pipefail
+cd "$(dirname "$0")"
+
+SUDO=""
+if [ "$(id -u)" -ne 0 ] && command -v sudo >/dev/null 2>&1; then SUDO="sudo"; fi
+
+if command -v apt-get >/dev/null 2>&1; then
+    if ! dpkg -s libllvm19 >/dev/null 2>&1; then
+        $SUDO apt-get update -qq
+        $SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libllvm19
+    fi
+else
+    echo "setup.sh: no apt-get; install LLVM >= 16 (libLLVM.so) yourself and set DRJIT_LIBLLVM_PATH" >&2
+fi
+
+PYTHON="${PYTHON:-python3}"
+if [ ! -x .venv/bin/python ]; then
+    "$PYTHON" -m venv .venv
+fi
+.venv/bin/python -m pip install -q --upgrade pip
+.venv/bin/python -m pip install -q -e '.[dev]'
+echo "setup.sh: done. Activate with: source .venv/bin/activate"

@@ -1,0 +1,5 @@
+import sys
+
+from slabfit.cli import main
+
+sys.exit(main())
