@@ -32,8 +32,10 @@ class ArrayNamespace:
     ----------
     name : str
         ``"numpy"`` or ``"drjit"``.
-    sqrt, exp, log, abs, tanh : callable
+    sqrt, exp, log, abs, tanh, sin, cos, floor : callable
         Element-wise functions.
+    to_int : callable
+        Truncation of a float array to a signed integer array.
     where : callable
         ``where(cond, a, b)``: ``a`` where ``cond`` holds, else ``b``.
     maximum, minimum : callable
@@ -57,6 +59,10 @@ class ArrayNamespace:
     log: Callable[[Any], Any]
     abs: Callable[[Any], Any]
     tanh: Callable[[Any], Any]
+    sin: Callable[[Any], Any]
+    cos: Callable[[Any], Any]
+    floor: Callable[[Any], Any]
+    to_int: Callable[[Any], Any]
     where: Callable[[Any, Any, Any], Any]
     maximum: Callable[[Any, Any], Any]
     minimum: Callable[[Any, Any], Any]
@@ -113,6 +119,10 @@ NUMPY = ArrayNamespace(
     log=_np_log,
     abs=np.abs,
     tanh=np.tanh,
+    sin=np.sin,
+    cos=np.cos,
+    floor=np.floor,
+    to_int=lambda x: np.asarray(x).astype(np.int64),
     where=np.where,
     maximum=np.maximum,
     minimum=np.minimum,
@@ -135,6 +145,7 @@ def drjit_namespace(float_type) -> ArrayNamespace:
     import drjit as dr
 
     index_type = dr.uint32_array_t(float_type)
+    int_type = dr.int32_array_t(float_type)
 
     def interval(table, x):
         n = dr.width(table)
@@ -148,6 +159,10 @@ def drjit_namespace(float_type) -> ArrayNamespace:
         log=dr.log,
         abs=dr.abs,
         tanh=dr.tanh,
+        sin=dr.sin,
+        cos=dr.cos,
+        floor=dr.floor,
+        to_int=int_type,
         where=dr.select,
         maximum=dr.maximum,
         minimum=dr.minimum,

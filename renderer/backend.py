@@ -41,6 +41,8 @@ __all__ = [
     "select_backend",
     "mitsuba_module",
     "array_namespace",
+    "dr_float_type",
+    "dr_array_module",
 ]
 
 #: Oldest LLVM major version whose code generation Dr.Jit 1.5 survives.
@@ -235,3 +237,24 @@ def dr_float_type(requested: str | None = None):
 
         return Float
     raise BackendUnavailableError(f"no Dr.Jit array type for the numpy backend ({backend.reason})")
+
+
+@functools.cache
+def dr_array_module(requested: str | None = None):
+    """``drjit.llvm`` or ``drjit.cuda`` (non-differentiable types) for the chosen backend.
+
+    Raises
+    ------
+    BackendUnavailableError
+        When the chosen backend is numpy.
+    """
+    backend = select_backend(requested)
+    if backend.name == "llvm":
+        import drjit.llvm as module
+
+        return module
+    if backend.name == "cuda":
+        import drjit.cuda as module
+
+        return module
+    raise BackendUnavailableError(f"no Dr.Jit module for the numpy backend ({backend.reason})")

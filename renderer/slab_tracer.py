@@ -1,0 +1,588 @@
+"""The laser-slab forward model: a light tracer with next-event estimation.
+
+This is the renderer in the fitting loop. Mitsuba's camera-path integrators
+cannot see a delta laser through a refracting boundary (issue 3); tracing
+from the laser can. Each photon
+
+1. leaves the laser (pencil, or a Gaussian beam of 1/e^2 radius w: offsets
+   ~ N(0, (w/2)^2) across the beam, stretched by 1/cos(incidence) along x on
+   the surface), enters the top face with the unpolarised Fresnel
+   transmittance and Snell's refraction;
+2. flies exponential distances with sigma_t; at a face it is split
+   deterministically: the fraction 1 - R(cos) leaves (tallied as diffuse
+   reflectance or transmittance) and the photon continues mirrored with
+   weight R (total internal reflection: R = 1);
+3. at a scattering vertex (implicit absorption: weight *= albedo) adds the
+   next-event estimate of the radiance leaving the top face along +z above
+   it: ``w * albedo * p(d . z) * exp(-sigma_t |z|) * T(0) / n^2 / A_pix``,
+   where T(0) is the normal-incidence Fresnel transmittance and 1/n^2 the
+   radiance change across the boundary; then scatters with the phase
+   function's inverse-CDF sampler;
+4. plays Russian roulette below 1e-3 of its entry weight (unbiased).
+
+Units: radiance per unit incident laser power, 1/(mm^2 sr).
+
+Skipping what a scene does not need (reported in ``SlabRender.skipped``):
+the bottom face when the slab is optically semi-infinite (photons below
+ln(1/tol) diffusion lengths are dropped instead of traced to it); photons
+that wander ln(1/tol) diffusion lengths beyond the field of view; the image
+itself when only the energy tallies are wanted; colour channels (one
+wavelength) and polarisation (unpolarised Fresnel).
+
+A second, independent estimator of the same image (``exit_cone_deg``): tally
+photons leaving the top face within a small cone about +z,
+``w (1 - R) / (A_pix Omega cos theta_out)``; it is noisy but shares nothing
+with the next-event estimator except the random walk.
+
+The per-pixel standard error comes from ``batches`` independent sub-images.
+The same code runs on Dr.Jit (one symbolic loop, parameters passed as opaque
+values so a new medium does not recompile) and on numpy (a wavefront loop
+that drops finished photons), chosen by ``renderer.backend``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from renderer.arraymath import NUMPY, ArrayNamespace
+from renderer.backend import select_backend
+from renderer.fresnel import fresnel_reflectance, normal_incidence_reflectance, refracted_cos
+from renderer.slab_scene import Medium, SlabScene
+
+__all__ = ["render_slab", "SlabRender", "TracerSettings"]
+
+_BIG = 1.0e30
+
+
+@dataclass(frozen=True)
+class TracerSettings:
+    """How hard the tracer works, and what it may skip.
+
+    Attributes
+    ----------
+    photons : int
+        Photons traced (split into ``batches`` for the standard error).
+    seed : int
+        Seed of the random streams; the same seed, settings and backend give
+        the same image.
+    batches : int
+        Independent sub-images for the per-pixel standard error (>= 2).
+    cutoff_tolerance : float
+        Relative contribution below which a deep or far photon is dropped
+        (see the module docstring); 0 traces every photon to its end (needed
+        for laterally infinite tallies such as adding-doubling checks).
+    image : bool
+        Compute the camera image; False computes only the energy tallies.
+    exit_cone_deg : float or None
+        Half-angle of the exit-tally cone of the second estimator; None skips it.
+    roulette_weight : float
+        Russian roulette starts below this fraction of the entry weight.
+    roulette_survival : float
+        Survival probability in the roulette.
+    max_events : int
+        Safety bound on scattering events per photon (reported if reached).
+    chunk_photons : int
+        Photons traced at once (bounds memory).
+    """
+
+    photons: int = 1_000_000
+    seed: int = 0
+    batches: int = 16
+    cutoff_tolerance: float = 1e-4
+    image: bool = True
+    exit_cone_deg: float | None = None
+    roulette_weight: float = 1e-3
+    roulette_survival: float = 0.1
+    max_events: int = 100_000
+    chunk_photons: int = 1 << 20
+
+    def __post_init__(self):
+        if int(self.photons) < int(self.batches) or int(self.batches) < 2:
+            raise ValueError(f"`photons` ({self.photons}) must be >= `batches` ({self.batches}) >= 2")
+        if not (0.0 <= self.cutoff_tolerance < 1.0):
+            raise ValueError(f"`cutoff_tolerance` = {self.cutoff_tolerance!r} must be in [0, 1)")
+        if self.exit_cone_deg is not None and not (0.0 < self.exit_cone_deg < 90.0):
+            raise ValueError(f"`exit_cone_deg` = {self.exit_cone_deg!r} must be in (0, 90)")
+        if not (0.0 < self.roulette_survival <= 1.0):
+            raise ValueError("`roulette_survival` must be in (0, 1]")
+
+
+@dataclass
+class SlabRender:
+    """One render of the laser-slab measurement.
+
+    Attributes
+    ----------
+    radiance : ndarray, shape (rows, cols)
+        Radiance leaving the top face along +z, averaged over each pixel, per
+        unit incident laser power [1/(mm^2 sr)] (next-event estimator).
+    stderr : ndarray, shape (rows, cols)
+        Its per-pixel Monte Carlo standard error.
+    exit_radiance, exit_stderr : ndarray or None
+        The second estimator (exit-cone tallies), when asked for.
+    photons : int
+        Photons traced.
+    events : int
+        Scattering events simulated.
+    seconds : float
+        Wall-clock time of the trace.
+    specular, reflectance, transmittance, absorbed, lost, roulette : float
+        Energy per unit incident power: Fresnel reflection at entry; diffuse
+        light leaving the top and the bottom face; absorbed; dropped by the
+        cutoffs; and the net weight Russian roulette removed (zero in
+        expectation). They sum to 1 up to rounding.
+    skipped : list of str
+        What the tracer left out, and why.
+    backend : str
+        ``"llvm"``, ``"cuda"`` or ``"numpy"``.
+    scene, medium, settings : dict
+        The inputs, as dictionaries.
+    """
+
+    radiance: np.ndarray | None
+    stderr: np.ndarray | None
+    exit_radiance: np.ndarray | None
+    exit_stderr: np.ndarray | None
+    photons: int
+    events: int
+    seconds: float
+    specular: float
+    reflectance: float
+    transmittance: float
+    absorbed: float
+    lost: float
+    roulette: float
+    skipped: list[str] = field(default_factory=list)
+    backend: str = ""
+    scene: dict = field(default_factory=dict)
+    medium: dict = field(default_factory=dict)
+    settings: dict = field(default_factory=dict)
+
+    _ARRAYS = ("radiance", "stderr", "exit_radiance", "exit_stderr")
+
+    @property
+    def energy_total(self) -> float:
+        """specular + reflectance + transmittance + absorbed + lost + roulette (= 1)."""
+        return (self.specular + self.reflectance + self.transmittance + self.absorbed
+                + self.lost + self.roulette)
+
+    @property
+    def events_per_second(self) -> float:
+        return self.events / max(self.seconds, 1e-12)
+
+    def to_dict(self) -> dict:
+        d = {k: getattr(self, k) for k in self.__dataclass_fields__}
+        for key in self._ARRAYS:
+            value = d[key]
+            d[key] = None if value is None else value.tolist()
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "SlabRender":
+        d = dict(d)
+        for key in cls._ARRAYS:
+            if d.get(key) is not None:
+                d[key] = np.asarray(d[key], dtype=np.float64)
+        return cls(**d)
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict())
+
+    @classmethod
+    def from_json(cls, text: str) -> "SlabRender":
+        return cls.from_dict(json.loads(text))
+
+
+# --------------------------------------------------------------------------
+# The physics, written once for numpy and Dr.Jit
+# --------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Plan:
+    """Everything the event kernel needs, as Python numbers (made opaque per backend)."""
+
+    sigma_t: float
+    albedo: float
+    ior: float
+    z_bottom: float
+    bottom_is_face: bool
+    nee_scale: float
+    exit_scale: float
+    cos_cone: float
+    lateral_cut_sq: float
+    w_roulette: float
+    q_roulette: float
+    max_events: float
+    entry_x: float
+    entry_y: float
+    tx: float
+    ty: float
+    inv_pitch: float
+    cols: int
+    rows: int
+    image: bool
+    exit_tally: bool
+    entry_weight: float
+    sin_t: float
+    cos_t: float
+    beam_sigma_mm: float
+    stretch_x: float
+
+
+def _plan(scene: SlabScene, medium: Medium, settings: TracerSettings) -> tuple[_Plan, list[str]]:
+    skipped = ["colour channels: one wavelength is simulated",
+               "polarisation: unpolarised Fresnel reflectance"]
+    n = scene.ior
+    tol = settings.cutoff_tolerance
+    delta = medium.diffusion_length_mm
+    sigma_t = medium.sigma_t_per_mm
+    # Depth beyond which a photon's remaining contribution is below tol:
+    # ln(1/tol) diffusion lengths, plus a few mean free paths for low orders.
+    depth_cut = math.inf if tol == 0.0 else math.log(1.0 / tol) * delta + 5.0 / sigma_t
+    if depth_cut < scene.thickness_mm:
+        bottom_is_face = False
+        z_bottom = -depth_cut
+        skipped.append(
+            f"bottom face: slab optically semi-infinite (T = {scene.thickness_mm:g} mm > "
+            f"{depth_cut:.3g} mm = ln(1/{tol:g}) diffusion lengths); deeper photons dropped"
+        )
+    elif scene.semi_infinite:
+        bottom_is_face, z_bottom = False, -_BIG
+    else:
+        bottom_is_face, z_bottom = True, -scene.thickness_mm
+    rows, cols = scene.image_shape
+    lateral_cut_sq = math.inf
+    if settings.image and tol > 0.0 and math.isfinite(delta):
+        ex, ey = scene.entry_px
+        corners = [(0 - ex, 0 - ey), (cols - ex, 0 - ey), (0 - ex, rows - ey), (cols - ex, rows - ey)]
+        fov_mm = max(math.hypot(a, b) for a, b in corners) * scene.pixel_pitch_mm
+        cut = fov_mm + math.log(1.0 / tol) * delta + 5.0 / sigma_t
+        lateral_cut_sq = cut * cut
+        skipped.append(f"light beyond {cut:.3g} mm of the entry point (field of view + "
+                       f"ln(1/{tol:g}) diffusion lengths) dropped")
+    if not settings.image:
+        skipped.append("camera image: only energy tallies computed")
+    theta_i = math.radians(scene.incidence_deg)
+    cos_i = math.cos(theta_i)
+    entry_reflectance = float(fresnel_reflectance(np.array(cos_i), 1.0, n))
+    sin_t = math.sin(theta_i) / n
+    cone = settings.exit_cone_deg
+    cos_cone = math.cos(math.radians(cone)) if cone else 1.0
+    area = scene.pixel_pitch_mm**2
+    omega = 2.0 * math.pi * (1.0 - cos_cone) if cone else 1.0
+    plan = _Plan(
+        sigma_t=sigma_t,
+        albedo=medium.albedo,
+        ior=n,
+        z_bottom=z_bottom,
+        bottom_is_face=bottom_is_face,
+        nee_scale=(1.0 - normal_incidence_reflectance(n, 1.0)) / (n * n) / area,
+        exit_scale=1.0 / (area * omega),
+        cos_cone=cos_cone,
+        lateral_cut_sq=lateral_cut_sq,
+        w_roulette=settings.roulette_weight * (1.0 - entry_reflectance),
+        q_roulette=settings.roulette_survival,
+        max_events=float(settings.max_events),
+        entry_x=scene.entry_px[0],
+        entry_y=scene.entry_px[1],
+        tx=scene.travel_direction_px[0],
+        ty=scene.travel_direction_px[1],
+        inv_pitch=1.0 / scene.pixel_pitch_mm,
+        cols=cols,
+        rows=rows,
+        image=settings.image,
+        exit_tally=settings.image and cone is not None,
+        entry_weight=1.0 - entry_reflectance,
+        sin_t=sin_t,
+        cos_t=math.sqrt(1.0 - sin_t * sin_t),
+        beam_sigma_mm=scene.beam_radius_mm / 2.0,
+        stretch_x=1.0 / cos_i,
+    )
+    return plan, skipped
+
+
+def _pixel_index(plan: _Plan, x, y, batch_offset, xp: ArrayNamespace):
+    """(index into the batched image, in-field-of-view mask) of surface points."""
+    u = plan.entry_x + (x * plan.tx - y * plan.ty) * plan.inv_pitch
+    v = plan.entry_y + (x * plan.ty + y * plan.tx) * plan.inv_pitch
+    u = xp.clip(u + 0.5, -1.0, plan.cols + 1.0)
+    v = xp.clip(v + 0.5, -1.0, plan.rows + 1.0)
+    j = xp.to_int(xp.floor(u))
+    i = xp.to_int(xp.floor(v))
+    inside = (j >= 0) & (j < plan.cols) & (i >= 0) & (i < plan.rows)
+    index = xp.where(inside, batch_offset + i * plan.cols + j, 0)
+    return index, inside
+
+
+def _start(plan: _Plan, u1, u2, xp: ArrayNamespace):
+    """Photon positions on the surface and directions just inside the slab."""
+    if plan.beam_sigma_mm > 0.0:
+        radius = plan.beam_sigma_mm * xp.sqrt(-2.0 * xp.log(xp.maximum(1.0 - u1, 1e-30)))
+        angle = (2.0 * math.pi) * u2
+        x = radius * xp.cos(angle) * plan.stretch_x
+        y = radius * xp.sin(angle)
+    else:
+        x = u1 * 0.0
+        y = u1 * 0.0
+    zero = u1 * 0.0
+    return (x, y, zero, zero + plan.sin_t, zero, zero - plan.cos_t, zero + plan.entry_weight)
+
+
+def _event(plan: _Plan, p: dict, phase, xp: ArrayNamespace, rnd: Callable, state: tuple,
+           deposit: Callable):
+    """One flight and one boundary or scattering event for every photon.
+
+    ``state`` = (x, y, z, dx, dy, dz, w, events, refl, trans, absorbed, lost,
+    roulette, batch_offset); ``p`` holds the plan's numbers as backend values.
+    """
+    x, y, z, dx, dy, dz, w, events, refl, trans, absorbed, lost, roulette, batch_offset = state
+    zero = w * 0.0
+    # -- free flight to the next collision or face ------------------------------
+    flight = -xp.log(xp.maximum(1.0 - rnd(), 1e-30)) * p["inv_sigma_t"]
+    up = dz > 0.0
+    down = dz < 0.0
+    to_top = xp.where(up, -z / xp.where(up, dz, 1.0), _BIG)
+    to_bottom = xp.where(down, (p["z_bottom"] - z) / xp.where(down, dz, -1.0), _BIG)
+    to_face = xp.maximum(xp.minimum(to_top, to_bottom), 0.0)
+    hit = flight >= to_face
+    step = xp.minimum(flight, to_face)
+    x = x + step * dx
+    y = y + step * dy
+    z = xp.minimum(z + step * dz, 0.0)
+    hit_top = hit & up
+    hit_bottom = hit & ~up
+    # -- faces: deterministic Fresnel split -----------------------------------------
+    cos_face = xp.abs(dz)
+    reflect = fresnel_reflectance(cos_face, plan.ior, 1.0, xp)
+    leaving = w * (1.0 - reflect)
+    refl = refl + xp.where(hit_top, leaving, 0.0)
+    if plan.bottom_is_face:
+        trans = trans + xp.where(hit_bottom, leaving, 0.0)
+        w_after_face = w * reflect
+    else:  # the depth cutoff: everything below it is dropped
+        lost = lost + xp.where(hit_bottom, w, 0.0)
+        w_after_face = xp.where(hit_bottom, 0.0, w * reflect)
+    if plan.exit_tally:
+        cos_out = refracted_cos(cos_face, 1.0 / plan.ior, xp)
+        in_cone = hit_top & (cos_out >= plan.cos_cone)
+        index, inside = _pixel_index(plan, x, y, batch_offset, xp)
+        value = leaving * p["exit_scale"] / xp.maximum(cos_out, 1e-6)
+        deposit("exit", index, value, in_cone & inside)
+    w_face = w_after_face
+    dz = xp.where(hit, -dz, dz)
+    z = xp.where(hit_top, 0.0, xp.where(hit_bottom, p["z_bottom"], z))
+    # -- scattering vertex: next-event estimate to the camera -------------------------
+    collide = ~hit & (w > 0.0)
+    if plan.image:
+        nee = (w * p["albedo"] * phase.pdf(dz, xp)) * (xp.exp(p["sigma_t"] * z) * p["nee_scale"])
+        index, inside = _pixel_index(plan, x, y, batch_offset, xp)
+        deposit("nee", index, nee, collide & inside)
+    absorbed = absorbed + xp.where(collide, w * (1.0 - p["albedo"]), 0.0)
+    w = xp.where(collide, w * p["albedo"], w_face)
+    # -- new direction -----------------------------------------------------------------
+    cos_s, sin_s = phase.sample_cos_sin(rnd(), xp)
+    phi = (2.0 * math.pi) * rnd()
+    a_x, a_y = sin_s * xp.cos(phi), sin_s * xp.sin(phi)
+    sign = xp.where(dz >= 0.0, 1.0, -1.0)
+    a = -1.0 / (sign + dz)
+    b = dx * dy * a
+    nx = a_x * (1.0 + sign * dx * dx * a) + a_y * b + cos_s * dx
+    ny = a_x * (sign * b) + a_y * (sign + dy * dy * a) + cos_s * dy
+    nz = a_x * (-sign * dx) + a_y * (-dy) + cos_s * dz
+    norm = 1.0 / xp.sqrt(xp.maximum(nx * nx + ny * ny + nz * nz, 1e-30))
+    dx = xp.where(collide, nx * norm, dx)
+    dy = xp.where(collide, ny * norm, dy)
+    dz = xp.where(collide, nz * norm, dz)
+    events = events + xp.where(collide, 1.0, 0.0)
+    # -- Russian roulette --------------------------------------------------------------
+    low = collide & (w < p["w_roulette"])
+    survive = rnd() < p["q_roulette"]
+    w_rr = xp.where(low, xp.where(survive, w * (1.0 / plan.q_roulette), 0.0), w)
+    roulette = roulette + (w - w_rr)
+    w = w_rr
+    # -- cutoffs -----------------------------------------------------------------------
+    drop = (x * x + y * y > p["lateral_cut_sq"]) | (events >= p["max_events"])
+    lost = lost + xp.where(drop, w, 0.0)
+    w = xp.where(drop, zero, w)
+    return (x, y, z, dx, dy, dz, w, events, refl, trans, absorbed, lost, roulette, batch_offset)
+
+
+def _plan_values(plan: _Plan, xp: ArrayNamespace, like) -> dict:
+    names = ("sigma_t", "albedo", "z_bottom", "nee_scale", "exit_scale", "lateral_cut_sq",
+             "w_roulette", "q_roulette", "max_events")
+    values = {k: getattr(plan, k) for k in names}
+    values["inv_sigma_t"] = 1.0 / plan.sigma_t
+    values["lateral_cut_sq"] = min(values["lateral_cut_sq"], _BIG)
+    return {k: xp.param(v, like) for k, v in values.items()}
+
+
+# --------------------------------------------------------------------------
+# Drivers
+# --------------------------------------------------------------------------
+
+
+def _trace_numpy(plan, phase, n, seed, chunk, batches, image_size):
+    rng = np.random.default_rng([seed, chunk])
+    xp = NUMPY
+    ids = np.arange(n)
+    batch_offset = (ids % batches) * image_size
+    start = _start(plan, rng.random(n), rng.random(n), xp)
+    zeros = np.zeros(n)
+    state = (*start, zeros, zeros, zeros, zeros, zeros, zeros, batch_offset)
+    p = _plan_values(plan, xp, zeros)
+    images = {"nee": np.zeros(batches * image_size), "exit": np.zeros(batches * image_size)}
+    totals = np.zeros(6)  # events, refl, trans, absorbed, lost, roulette
+
+    def deposit(name, index, value, mask):
+        images[name] += np.bincount(index[mask], weights=value[mask], minlength=images[name].size)
+
+    while state[0].size:
+        size = state[0].size
+        state = _event(plan, p, phase, xp, lambda: rng.random(size), state, deposit)
+        done = ~(state[6] > 0.0)
+        if done.any():
+            totals += np.array([s[done].sum() for s in state[7:13]])
+            state = tuple(s[~done] for s in state)
+    return images, totals
+
+
+def _trace_drjit(plan, phase, n, seed, chunk, batches, image_size, backend_name):
+    import drjit as dr
+
+    from renderer.arraymath import drjit_namespace
+    from renderer.backend import dr_array_module
+
+    m = dr_array_module(backend_name)
+    xp = drjit_namespace(m.Float)
+    ids = dr.arange(m.UInt32, n)
+    rng = m.PCG32(size=n, initstate=m.UInt64(seed * 1_000_003 + chunk), initseq=m.UInt64(ids))
+    batch_offset = m.Int32((ids % batches) * image_size)
+    start = _start(plan, rng.next_float32(), rng.next_float32(), xp)
+    zeros = dr.zeros(m.Float, n)
+    p = _plan_values(plan, xp, zeros)
+    images = {"nee": dr.zeros(m.Float, batches * image_size),
+              "exit": dr.zeros(m.Float, batches * image_size)}
+
+    def deposit(name, index, value, mask):
+        dr.scatter_reduce(dr.ReduceOp.Add, images[name], value, m.UInt32(index), mask)
+
+    def cond(rng_state, *state):
+        return state[6] > 0.0
+
+    def body(rng_state, *state):
+        new = _event(plan, p, phase, xp, rng_state.next_float32, state, deposit)
+        return (rng_state, *new)
+
+    initial = (rng, *start, zeros, zeros, zeros, zeros, zeros, zeros, batch_offset)
+    final = dr.while_loop(initial, cond, body)
+    tallies = [dr.sum(s) for s in final[8:14]]
+    dr.eval(images["nee"], images["exit"], *tallies)
+    totals = np.array([float(t[0]) if dr.width(t) else 0.0 for t in tallies])
+    return ({k: np.asarray(v, dtype=np.float64) for k, v in images.items()}, totals)
+
+
+def render_slab(scene: SlabScene, medium: Medium, settings: TracerSettings | None = None,
+                backend: str | None = None,
+                progress: Callable[[SlabRender], None] | None = None) -> SlabRender:
+    """Render the laser-slab measurement.
+
+    Parameters
+    ----------
+    scene : SlabScene
+        Geometry (slab, laser, camera).
+    medium : Medium
+        sigma_s, sigma_a and the phase function.
+    settings : TracerSettings, optional
+        Photon budget, seed and what may be skipped.
+    backend : {"llvm", "cuda", "numpy"}, optional
+        Overrides ``renderer.backend.select_backend``.
+    progress : callable, optional
+        Called after each chunk of photons with the result so far.
+
+    Returns
+    -------
+    SlabRender
+    """
+    settings = settings or TracerSettings()
+    chosen = select_backend(backend)
+    plan, skipped = _plan(scene, medium, settings)
+    rows, cols = scene.image_shape
+    image_size = rows * cols if settings.image else 1
+    batches = int(settings.batches)
+    total_photons = int(settings.photons)
+    images = {"nee": np.zeros(batches * image_size), "exit": np.zeros(batches * image_size)}
+    totals = np.zeros(6)
+    # chunks are whole multiples of the batch count, so every batch gets its share
+    chunk_size = max(batches, int(settings.chunk_photons) // batches * batches)
+    started = time.perf_counter()
+    done = 0
+    chunk = 0
+    result = None
+    while done < total_photons:
+        n = min(chunk_size, total_photons - done)
+        if chosen.name == "numpy":
+            chunk_images, chunk_totals = _trace_numpy(plan, medium.phase, n, settings.seed, chunk,
+                                                      batches, image_size)
+        else:
+            chunk_images, chunk_totals = _trace_drjit(plan, medium.phase, n, settings.seed, chunk,
+                                                      batches, image_size, chosen.name)
+        for key in images:
+            images[key] += chunk_images[key]
+        totals += chunk_totals
+        done += n
+        chunk += 1
+        result = _assemble(images, totals, done, batches, scene, medium, settings, plan, skipped,
+                           chosen.name, time.perf_counter() - started)
+        if progress is not None:
+            progress(result)
+    return result
+
+
+def _batch_mean_and_error(flat: np.ndarray, photons: int, batches: int, shape):
+    per_batch = flat.reshape(batches, *shape)
+    # photons are dealt to batches round-robin: batch b holds ceil/floor(photons / batches)
+    counts = np.full(batches, photons // batches, dtype=np.float64)
+    counts[: photons % batches] += 1
+    estimates = per_batch / counts[:, None, None]
+    mean = per_batch.sum(axis=0) / photons
+    stderr = estimates.std(axis=0, ddof=1) / math.sqrt(batches)
+    return mean, stderr
+
+
+def _assemble(images, totals, photons, batches, scene, medium, settings, plan, skipped, backend,
+              seconds) -> SlabRender:
+    shape = scene.image_shape
+    radiance = stderr = exit_radiance = exit_stderr = None
+    if settings.image:
+        radiance, stderr = _batch_mean_and_error(images["nee"], photons, batches, shape)
+        if plan.exit_tally:
+            exit_radiance, exit_stderr = _batch_mean_and_error(images["exit"], photons, batches, shape)
+    events, refl, trans, absorbed, lost, roulette = totals
+    settings_dict = {k: getattr(settings, k) for k in settings.__dataclass_fields__}
+    return SlabRender(
+        radiance=radiance,
+        stderr=stderr,
+        exit_radiance=exit_radiance,
+        exit_stderr=exit_stderr,
+        photons=int(photons),
+        events=int(events),
+        seconds=float(seconds),
+        specular=1.0 - plan.entry_weight,
+        reflectance=float(refl) / photons,
+        transmittance=float(trans) / photons,
+        absorbed=float(absorbed) / photons,
+        lost=float(lost) / photons,
+        roulette=float(roulette) / photons,
+        skipped=list(skipped),
+        backend=backend,
+        scene=scene.to_dict(),
+        medium=medium.to_dict(),
+        settings=settings_dict,
+    )
