@@ -137,6 +137,8 @@ class SlabRender:
         light leaving the top and the bottom face; absorbed; dropped by the
         cutoffs; and the net weight Russian roulette removed (zero in
         expectation). They sum to 1 up to rounding.
+    reflectance_stderr, transmittance_stderr : float
+        Monte Carlo standard errors of the two escape tallies.
     skipped : list of str
         What the tracer left out, and why.
     backend : str
@@ -154,7 +156,9 @@ class SlabRender:
     seconds: float
     specular: float
     reflectance: float
+    reflectance_stderr: float
     transmittance: float
+    transmittance_stderr: float
     absorbed: float
     lost: float
     roulette: float
@@ -438,7 +442,7 @@ def _trace_numpy(plan, phase, n, seed, chunk, batches, image_size):
     state = (*start, zeros, zeros, zeros, zeros, zeros, zeros, batch_offset)
     p = _plan_values(plan, xp, zeros)
     images = {"nee": np.zeros(batches * image_size), "exit": np.zeros(batches * image_size)}
-    totals = np.zeros(6)  # events, refl, trans, absorbed, lost, roulette
+    totals = np.zeros(8)  # events, refl, trans, absorbed, lost, roulette, refl^2, trans^2
 
     def deposit(name, index, value, mask):
         images[name] += np.bincount(index[mask], weights=value[mask], minlength=images[name].size)
@@ -448,7 +452,9 @@ def _trace_numpy(plan, phase, n, seed, chunk, batches, image_size):
         state = _event(plan, p, phase, xp, lambda: rng.random(size), state, deposit)
         done = ~(state[6] > 0.0)
         if done.any():
-            totals += np.array([s[done].sum() for s in state[7:13]])
+            tallies = [s[done].sum() for s in state[7:13]]
+            tallies += [np.square(state[8][done]).sum(), np.square(state[9][done]).sum()]
+            totals += np.array(tallies)
             state = tuple(s[~done] for s in state)
     return images, totals
 
@@ -483,6 +489,7 @@ def _trace_drjit(plan, phase, n, seed, chunk, batches, image_size, backend_name)
     initial = (rng, *start, zeros, zeros, zeros, zeros, zeros, zeros, batch_offset)
     final = dr.while_loop(initial, cond, body)
     tallies = [dr.sum(s) for s in final[8:14]]
+    tallies += [dr.sum(dr.square(final[9])), dr.sum(dr.square(final[10]))]
     dr.eval(images["nee"], images["exit"], *tallies)
     totals = np.array([float(t[0]) if dr.width(t) else 0.0 for t in tallies])
     return ({k: np.asarray(v, dtype=np.float64) for k, v in images.items()}, totals)
@@ -518,7 +525,7 @@ def render_slab(scene: SlabScene, medium: Medium, settings: TracerSettings | Non
     batches = int(settings.batches)
     total_photons = int(settings.photons)
     images = {"nee": np.zeros(batches * image_size), "exit": np.zeros(batches * image_size)}
-    totals = np.zeros(6)
+    totals = np.zeros(8)
     # chunks are whole multiples of the batch count, so every batch gets its share
     chunk_size = max(batches, int(settings.chunk_photons) // batches * batches)
     started = time.perf_counter()
@@ -564,7 +571,12 @@ def _assemble(images, totals, photons, batches, scene, medium, settings, plan, s
         radiance, stderr = _batch_mean_and_error(images["nee"], photons, batches, shape)
         if plan.exit_tally:
             exit_radiance, exit_stderr = _batch_mean_and_error(images["exit"], photons, batches, shape)
-    events, refl, trans, absorbed, lost, roulette = totals
+    events, refl, trans, absorbed, lost, roulette, refl2, trans2 = totals
+
+    def stderr_of(total, total_sq):
+        mean = total / photons
+        return math.sqrt(max(total_sq / photons - mean * mean, 0.0) / max(photons - 1, 1))
+
     settings_dict = {k: getattr(settings, k) for k in settings.__dataclass_fields__}
     return SlabRender(
         radiance=radiance,
@@ -576,7 +588,9 @@ def _assemble(images, totals, photons, batches, scene, medium, settings, plan, s
         seconds=float(seconds),
         specular=1.0 - plan.entry_weight,
         reflectance=float(refl) / photons,
+        reflectance_stderr=stderr_of(refl, refl2),
         transmittance=float(trans) / photons,
+        transmittance_stderr=stderr_of(trans, trans2),
         absorbed=float(absorbed) / photons,
         lost=float(lost) / photons,
         roulette=float(roulette) / photons,
