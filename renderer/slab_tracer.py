@@ -12,12 +12,16 @@ from the laser can. Each photon
    deterministically: the fraction 1 - R(cos) leaves (tallied as diffuse
    reflectance or transmittance) and the photon continues mirrored with
    weight R (total internal reflection: R = 1);
-3. at a scattering vertex (implicit absorption: weight *= albedo) adds the
-   next-event estimate of the radiance leaving the top face along +z above
-   it: ``w * albedo * p(d . z) * exp(-sigma_t |z|) * T(0) / n^2 / A_pix``,
-   where T(0) is the normal-incidence Fresnel transmittance and 1/n^2 the
-   radiance change across the boundary; then scatters with the phase
-   function's inverse-CDF sampler;
+3. adds its estimate of the radiance leaving the top face along +z: by
+   default a track-length estimate along each free flight,
+   ``int sigma_s p(d . z) w exp(-sigma_t |z(t)|) dt * T(0) / n^2 / A_pix``
+   sampled at a few points per flight (see ``_deposit_track``), or the
+   classical next-event estimate at each scattering vertex,
+   ``w * albedo * p(d . z) * exp(-sigma_t |z|) * T(0) / n^2 / A_pix``; T(0)
+   is the normal-incidence Fresnel transmittance and 1/n^2 the radiance
+   change across the boundary. At a scattering vertex the weight is
+   multiplied by the albedo (implicit absorption) and the photon scatters
+   with the phase function's inverse-CDF sampler;
 4. plays Russian roulette below 1e-3 of its entry weight (unbiased).
 
 Units: radiance per unit incident laser power, 1/(mm^2 sr).
@@ -89,6 +93,13 @@ class TracerSettings:
         Safety bound on scattering events per photon (reported if reached).
     chunk_photons : int
         Photons traced at once (bounds memory).
+    estimator : {"track", "collision"}
+        How the camera image is estimated: "track" integrates the emission
+        along every free flight with ``track_samples`` importance-sampled
+        points (default; several times less noise per second), "collision"
+        is the classical next-event estimate at scattering vertices only.
+    track_samples : int
+        Points per flight for the "track" estimator.
     """
 
     photons: int = 1_000_000
@@ -101,8 +112,14 @@ class TracerSettings:
     roulette_survival: float = 0.1
     max_events: int = 100_000
     chunk_photons: int = 1 << 20
+    estimator: str = "track"
+    track_samples: int = 8
 
     def __post_init__(self):
+        if self.estimator not in ("track", "collision"):
+            raise ValueError(f"`estimator` = {self.estimator!r}; valid: 'track', 'collision'")
+        if not (1 <= int(self.track_samples) <= 64):
+            raise ValueError(f"`track_samples` = {self.track_samples!r} must be in [1, 64]")
         if int(self.photons) < int(self.batches) or int(self.batches) < 2:
             raise ValueError(f"`photons` ({self.photons}) must be >= `batches` ({self.batches}) >= 2")
         if not (0.0 <= self.cutoff_tolerance < 1.0):
@@ -213,6 +230,7 @@ class _Plan:
     """Everything the event kernel needs, as Python numbers (made opaque per backend)."""
 
     sigma_t: float
+    sigma_s: float
     albedo: float
     ior: float
     z_bottom: float
@@ -232,6 +250,7 @@ class _Plan:
     cols: int
     rows: int
     image: bool
+    track_samples: int
     exit_tally: bool
     entry_weight: float
     sin_t: float
@@ -283,6 +302,7 @@ def _plan(scene: SlabScene, medium: Medium, settings: TracerSettings) -> tuple[_
     omega = 2.0 * math.pi * (1.0 - cos_cone) if cone else 1.0
     plan = _Plan(
         sigma_t=sigma_t,
+        sigma_s=medium.sigma_s_per_mm,
         albedo=medium.albedo,
         ior=n,
         z_bottom=z_bottom,
@@ -302,6 +322,7 @@ def _plan(scene: SlabScene, medium: Medium, settings: TracerSettings) -> tuple[_
         cols=cols,
         rows=rows,
         image=settings.image,
+        track_samples=int(settings.track_samples) if settings.estimator == "track" else 0,
         exit_tally=settings.image and cone is not None,
         entry_weight=1.0 - entry_reflectance,
         sin_t=sin_t,
@@ -357,6 +378,8 @@ def _event(plan: _Plan, p: dict, phase, xp: ArrayNamespace, rnd: Callable, state
     to_face = xp.maximum(xp.minimum(to_top, to_bottom), 0.0)
     hit = flight >= to_face
     step = xp.minimum(flight, to_face)
+    if plan.image and plan.track_samples:
+        _deposit_track(plan, p, phase, xp, rnd, x, y, z, dx, dy, dz, w, step, batch_offset, deposit)
     x = x + step * dx
     y = y + step * dy
     z = xp.minimum(z + step * dz, 0.0)
@@ -384,7 +407,7 @@ def _event(plan: _Plan, p: dict, phase, xp: ArrayNamespace, rnd: Callable, state
     z = xp.where(hit_top, 0.0, xp.where(hit_bottom, p["z_bottom"], z))
     # -- scattering vertex: next-event estimate to the camera -------------------------
     collide = ~hit & (w > 0.0)
-    if plan.image:
+    if plan.image and not plan.track_samples:
         nee = (w * p["albedo"] * phase.pdf(dz, xp)) * (xp.exp(p["sigma_t"] * z) * p["nee_scale"])
         index, inside = _pixel_index(plan, x, y, batch_offset, xp)
         deposit("nee", index, nee, collide & inside)
@@ -418,8 +441,41 @@ def _event(plan: _Plan, p: dict, phase, xp: ArrayNamespace, rnd: Callable, state
     return (x, y, z, dx, dy, dz, w, events, refl, trans, absorbed, lost, roulette, batch_offset)
 
 
+def _deposit_track(plan: _Plan, p: dict, phase, xp: ArrayNamespace, rnd: Callable, x, y, z,
+                   dx, dy, dz, w, length, batch_offset, deposit):
+    """Track-length estimate of the camera image along one free flight.
+
+    The radiance the flight adds to the top face along +z is
+    ``int_0^L sigma_s p(dz) w exp(sigma_t (z + t dz)) dt * T(0)/n^2/A_pix``,
+    spread over the pixels above the flight. It is estimated with
+    ``track_samples`` points drawn with density proportional to the
+    attenuation ``exp(sigma_t dz t)`` (so each carries the same share),
+    stratified with one random number; odd points are mirrored y -> -y, which
+    the scene's symmetry about the plane of incidence makes exact.
+    """
+    k_samples = plan.track_samples
+    a = p["sigma_t"] * dz  # d/dt of the log-attenuation along the flight
+    a_len = xp.minimum(a * length, 80.0)
+    tiny = xp.abs(a_len) < 1e-4
+    a_safe = xp.where(tiny, 1.0, a)
+    growth = xp.expm1(a_len)  # exp(a L) - 1
+    integral = xp.where(tiny, length * (1.0 + 0.5 * a_len), growth / a_safe)
+    share = (w * p["sigma_s"] * phase.pdf(dz, xp)) * (xp.exp(p["sigma_t"] * z) * integral) * (
+        p["nee_scale"] * (1.0 / k_samples))
+    jitter = rnd()
+    for k in range(k_samples):
+        u = (k + jitter) * (1.0 / k_samples)
+        t = xp.where(tiny, u * length, xp.log1p(u * growth) / a_safe)
+        px = x + t * dx
+        py = y + t * dy
+        if k % 2:
+            py = -py
+        index, inside = _pixel_index(plan, px, py, batch_offset, xp)
+        deposit("nee", index, share, inside & (share > 0.0))
+
+
 def _plan_values(plan: _Plan, xp: ArrayNamespace, like) -> dict:
-    names = ("sigma_t", "albedo", "z_bottom", "nee_scale", "exit_scale", "lateral_cut_sq",
+    names = ("sigma_t", "sigma_s", "albedo", "z_bottom", "nee_scale", "exit_scale", "lateral_cut_sq",
              "w_roulette", "q_roulette", "max_events")
     values = {k: getattr(plan, k) for k in names}
     values["inv_sigma_t"] = 1.0 / plan.sigma_t

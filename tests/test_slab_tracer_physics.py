@@ -138,6 +138,23 @@ def test_next_event_image_matches_exit_tallies():
     assert exit_[glow].sum() == pytest.approx(nee[glow].sum(), rel=0.03)
 
 
+def test_track_length_and_collision_estimators_agree():
+    # Two estimators of one image from independent walks: the per-pixel
+    # z-scores must look like unit normals (mean square < 1.5 over the glow)
+    # and the glow totals must agree within 4 combined standard errors.
+    scene = SlabScene(image_shape=(32, 32), pixel_pitch_mm=0.3)
+    medium = Medium(1.96, 0.04, parse_phase("0.9*vmf:25+0.1*hg:-0.3"))
+    track = render_slab(scene, medium, TracerSettings(photons=200_000, seed=11, estimator="track"))
+    collision = render_slab(scene, medium, TracerSettings(photons=200_000, seed=12, estimator="collision"))
+    glow = collision.radiance > 0.02 * collision.radiance.max()
+    z = (track.radiance - collision.radiance)[glow] / np.hypot(track.stderr, collision.stderr)[glow]
+    assert np.mean(z**2) < 1.5
+    total_sigma = math.sqrt((track.stderr[glow] ** 2).sum() + (collision.stderr[glow] ** 2).sum())
+    assert abs(track.radiance[glow].sum() - collision.radiance[glow].sum()) < 4.0 * total_sigma
+    # and the track-length image is the less noisy one at equal photons
+    assert np.median(track.stderr[glow] / collision.stderr[glow]) < 0.8
+
+
 def test_numpy_and_drjit_backends_agree_statistically():
     from renderer.backend import select_backend
 
