@@ -1,0 +1,157 @@
+"""Shape class of iso-brightness contours: convex "teardrop" or dimpled "apple" (Fig. 3).
+
+HG phase functions, and mixtures of HG lobes, give convex, teardrop-shaped
+iso-brightness contours; phase functions with a forward vMF lobe can give an
+"apple": a contour with a dimple at its back, on the side of the entry point
+(Sec. 3.1-3.2). The descriptors, each computed in the measurement frame
+(u along the travel direction, v across, from the entry point):
+
+* ``dimple_depth``: the deepest convexity defect (the largest distance of a
+  contour stretch from the chord of the convex hull that spans it) located
+  at the back of the contour and on its axis (behind the centroid along u,
+  within 0.2 equivalent diameters of the axis v = 0: by the mirror symmetry
+  of the scene an apple's dimple is on the axis, while noise makes defects
+  anywhere), relative to the contour's equivalent diameter sqrt(4 area / pi);
+* ``solidity``: area / convex-hull area;
+* ``elongation``: extent along u / extent along v;
+* ``forward_ratio``: how far the contour reaches ahead of the entry point
+  over how far it reaches behind it.
+
+The class is "apple" when ``dimple_depth`` exceeds ``DIMPLE_THRESHOLD``; the
+confidence is a logistic function of the margin in units of
+``DIMPLE_SCALE``. A measurement's class uses its most dimpled contour among
+those not cut by the border. Both constants were calibrated on synthetic
+renders of known families (``acquisition/shape_calibration.py``; the
+measured accuracy is in ``acquisition/data/shape_calibration.json`` and the
+README).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from acquisition.contours import Contour
+
+__all__ = ["ContourShape", "ShapeClass", "describe_contour", "classify_contours",
+           "DIMPLE_THRESHOLD", "DIMPLE_SCALE"]
+
+_CALIBRATION = Path(__file__).with_name("data") / "shape_calibration.json"
+
+
+def _load_rule() -> tuple[float, float]:
+    if _CALIBRATION.exists():
+        rule = json.loads(_CALIBRATION.read_text())["rule"]
+        return float(rule["dimple_threshold"]), float(rule["dimple_scale"])
+    return 0.02, 0.01  # before the first calibration run
+
+
+#: Dimple depth (relative to the contour's equivalent diameter) above which a contour is an apple.
+DIMPLE_THRESHOLD, DIMPLE_SCALE = _load_rule()
+
+
+@dataclass(frozen=True)
+class ContourShape:
+    """Shape descriptors of one contour (module docstring)."""
+
+    edge_index: int
+    dimple_depth: float
+    solidity: float
+    elongation: float
+    forward_ratio: float
+    shape_class: str
+    confidence: float
+
+
+@dataclass(frozen=True)
+class ShapeClass:
+    """Shape class of a measurement.
+
+    Attributes
+    ----------
+    shape_class : {"teardrop", "apple", "unknown"}
+    confidence : float
+        In [0.5, 1]: the logistic of the decisive contour's margin.
+    decisive_edge : int or None
+        The contour that decided.
+    contours : list of ContourShape
+    """
+
+    shape_class: str
+    confidence: float
+    decisive_edge: int | None
+    contours: list
+
+    def to_dict(self) -> dict:
+        return {"shape_class": self.shape_class, "confidence": self.confidence,
+                "decisive_edge": self.decisive_edge, "contours": [asdict(c) for c in self.contours]}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "ShapeClass":
+        return cls(d["shape_class"], float(d["confidence"]), d["decisive_edge"],
+                   [ContourShape(**c) for c in d["contours"]])
+
+
+def _logistic(margin: float) -> float:
+    return 1.0 / (1.0 + math.exp(-max(min(margin, 50.0), -50.0)))
+
+
+def describe_contour(contour: Contour) -> ContourShape:
+    """The shape descriptors and class of one contour."""
+    pts = np.asarray(contour.points_mm, dtype=np.float64)
+    area = contour.area_mm2
+    hull_idx = cv2.convexHull(pts.astype(np.float32).reshape(-1, 1, 2), returnPoints=False,
+                              clockwise=False)
+    hull_idx = np.sort(hull_idx.ravel())
+    hull_area = float(cv2.contourArea(pts[hull_idx].astype(np.float32).reshape(-1, 1, 2)))
+    diameter = math.sqrt(4.0 * max(area, 1e-30) / math.pi)
+    centroid = pts.mean(axis=0)
+    n = len(pts)
+    depth = 0.0
+    for a, b in zip(hull_idx, np.roll(hull_idx, -1)):
+        span = np.arange(a, b + 1) if b > a else np.r_[np.arange(a, n), np.arange(0, b + 1)]
+        if len(span) < 3:
+            continue
+        p, q = pts[a], pts[b]
+        chord = q - p
+        length = math.hypot(*chord)
+        if length < 1e-12:
+            continue
+        seg = pts[span]
+        dist = np.abs(chord[0] * (seg[:, 1] - p[1]) - chord[1] * (seg[:, 0] - p[0])) / length
+        i = int(np.argmax(dist))
+        where = seg[i] - centroid
+        on_axis = abs(seg[i][1]) < 0.2 * diameter
+        behind = where[0] < 0.0 and abs(math.degrees(math.atan2(where[1], where[0]))) > 110.0
+        if behind and on_axis:
+            depth = max(depth, float(dist[i]))
+    dimple = depth / diameter
+    u, v = pts[:, 0], pts[:, 1]
+    elongation = float((u.max() - u.min()) / max(v.max() - v.min(), 1e-12))
+    forward_ratio = float(u.max() / max(-u.min(), 1e-12)) if u.min() < 0 else float("inf")
+    margin = (dimple - DIMPLE_THRESHOLD) / DIMPLE_SCALE
+    apple = margin > 0
+    return ContourShape(
+        edge_index=contour.edge_index,
+        dimple_depth=float(dimple),
+        solidity=float(area / max(hull_area, 1e-30)),
+        elongation=elongation,
+        forward_ratio=min(forward_ratio, 1e6),
+        shape_class="apple" if apple else "teardrop",
+        confidence=float(_logistic(abs(margin))),
+    )
+
+
+def classify_contours(contours: list[Contour]) -> ShapeClass:
+    """The measurement's class from its most dimpled reliable contour (``Contour.reliable``)."""
+    shapes = [describe_contour(c) for c in contours]
+    usable = [s for s, c in zip(shapes, contours) if c.reliable]
+    if not usable:
+        return ShapeClass("unknown", 0.5, None, shapes)
+    decisive = max(usable, key=lambda s: s.dimple_depth)
+    return ShapeClass(decisive.shape_class, decisive.confidence, decisive.edge_index, shapes)

@@ -1,0 +1,130 @@
+"""Calibrate the teardrop/apple rule and the registration on synthetic renders.
+
+Renders the laser-slab measurement (``renderer.slab_tracer``) for phase
+functions of known family in soap-like and wax-like media, extracts the
+contours exactly as ``slabfit contours`` does, and
+
+* chooses ``dimple_threshold`` (the apple rule of ``acquisition.shape``) as
+  the midpoint between the largest dimple of an HG-forward truth and the
+  smallest of a vMF-forward truth when they separate, else the threshold of
+  best balanced accuracy; ``dimple_scale`` is a quarter of the gap (or 0.01);
+* records the registration errors (entry point, direction) against the
+  true geometry.
+
+Labels: HG-forward truths (single HG, HG + HG, HG + isotropic) are
+"teardrop", vMF-forward truths "apple" (Sec. 3.2). Results go to
+``acquisition/data/shape_calibration.json``; run with
+``python -m acquisition.shape_calibration [--quick]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from acquisition.contours import extract_contours
+from acquisition.posterise import log_band_edges
+from acquisition.registration import Registration, register
+from acquisition.shape import describe_contour
+from renderer.phase import parse_phase
+from renderer.slab_scene import Medium, SlabScene
+from renderer.slab_tracer import TracerSettings, render_slab
+
+MEDIA = {"soap": (0.99, 0.01), "wax": (1.96, 0.04)}
+TEARDROP = ["hg:0.3", "hg:0.5", "hg:0.7", "hg:0.8", "hg:0.9", "0.8*hg:0.9+0.2*hg:-0.3",
+            "0.9*hg:0.8+0.1*hg:-0.5", "0.7*hg:0.9+0.3*iso"]
+APPLE = ["vmf:2", "vmf:3", "vmf:5", "vmf:8", "vmf:12", "0.9*vmf:5+0.1*hg:-0.3",
+         "0.8*vmf:8+0.2*iso", "0.9*vmf:3+0.1*vmf:-2"]
+OUTPUT = Path(__file__).with_name("data") / "shape_calibration.json"
+
+
+def contour_levels(smoothed_peak: float, levels: int = 8, floor_fraction: float = 1e-2) -> np.ndarray:
+    """The band edges used for shape: ``levels`` log steps from 1 % of the peak to the peak."""
+    return log_band_edges(smoothed_peak * floor_fraction, smoothed_peak, levels)
+
+
+def measure(radiance, stderr, scene: SlabScene, registration: Registration):
+    """Dimple depth of the most dimpled reliable contour, and the contours."""
+    from scipy import ndimage
+
+    peak = float(ndimage.gaussian_filter(radiance, 1.0).max())
+    contours = extract_contours(radiance, contour_levels(peak), registration, scene.pixel_pitch_mm,
+                                smoothing_px=1.5, variance=stderr**2)
+    shapes = [describe_contour(c) for c, ok in zip(contours, [c.reliable for c in contours]) if ok]
+    return max((s.dimple_depth for s in shapes), default=float("nan")), contours
+
+
+def run(photons: int, shape: tuple[int, int], seed: int = 1) -> dict:
+    scene = SlabScene(image_shape=shape, pixel_pitch_mm=0.1)
+    truth = Registration(scene.entry_px, 0.0, scene.travel_direction_px, 0.0, "truth")
+    cases = []
+    for medium_name, (s, a) in MEDIA.items():
+        for label, specs in (("teardrop", TEARDROP), ("apple", APPLE)):
+            for spec in specs:
+                started = time.perf_counter()
+                render = render_slab(scene, Medium(s, a, parse_phase(spec)),
+                                     TracerSettings(photons=photons, seed=seed))
+                dimple, _ = measure(render.radiance, render.stderr, scene, truth)
+                try:
+                    reg = register(render.radiance, variance=render.stderr**2)
+                    entry_error = float(np.hypot(*np.subtract(reg.entry_px, scene.entry_px)))
+                    angle_error = float(abs(math.degrees(math.atan2(reg.travel_direction_px[1],
+                                                                    reg.travel_direction_px[0]))))
+                    entry_sigma = reg.entry_uncertainty_px
+                except ValueError as err:
+                    entry_error = angle_error = entry_sigma = float("nan")
+                    print(f"  registration failed: {err}")
+                cases.append({"medium": medium_name, "phase": spec, "label": label,
+                              "dimple_depth": dimple, "entry_error_px": entry_error,
+                              "entry_sigma_px": entry_sigma, "direction_error_deg": angle_error,
+                              "seconds": time.perf_counter() - started})
+                print(f"{medium_name:5s} {spec:26s} {label:8s} dimple {dimple:.4f} "
+                      f"entry err {entry_error:.2f} px (sigma {entry_sigma:.2f}) dir err {angle_error:.2f} deg")
+    return {"photons": photons, "image_shape": list(shape), "pixel_pitch_mm": 0.1, "cases": cases}
+
+
+def choose_rule(cases: list[dict]) -> dict:
+    tear = np.array([c["dimple_depth"] for c in cases if c["label"] == "teardrop"])
+    apple = np.array([c["dimple_depth"] for c in cases if c["label"] == "apple"])
+    tear, apple = tear[np.isfinite(tear)], apple[np.isfinite(apple)]
+    if tear.max() < apple.min():
+        threshold = 0.5 * (tear.max() + apple.min())
+        scale = max(0.25 * (apple.min() - tear.max()), 1e-3)
+    else:
+        candidates = np.unique(np.concatenate([tear, apple]))
+        scores = [0.5 * (np.mean(tear <= t) + np.mean(apple > t)) for t in candidates]
+        threshold = float(candidates[int(np.argmax(scores))])
+        scale = 0.01
+    correct = [(c["dimple_depth"] > threshold) == (c["label"] == "apple") for c in cases
+               if math.isfinite(c["dimple_depth"])]
+    return {"dimple_threshold": float(threshold), "dimple_scale": float(scale),
+            "accuracy": float(np.mean(correct)), "n_cases": len(correct)}
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer photons, smaller images")
+    args = parser.parse_args(argv)
+    photons, shape = (150_000, (96, 96)) if args.quick else (600_000, (128, 128))
+    result = run(photons, shape)
+    result["rule"] = choose_rule(result["cases"])
+    entry = np.array([c["entry_error_px"] for c in result["cases"]])
+    result["registration"] = {
+        "entry_error_px_median": float(np.nanmedian(entry)),
+        "entry_error_px_max": float(np.nanmax(entry)),
+        "entry_within_0.5px": float(np.nanmean(entry <= 0.5)),
+        "direction_error_deg_max": float(np.nanmax([c["direction_error_deg"] for c in result["cases"]])),
+    }
+    OUTPUT.parent.mkdir(parents=True, exist_ok=True)
+    OUTPUT.write_text(json.dumps(result, indent=1) + "\n")
+    print(json.dumps({"rule": result["rule"], "registration": result["registration"]}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
