@@ -27,6 +27,7 @@ import cv2
 import numpy as np
 from scipy import ndimage
 
+from acquisition.masking import fill_invalid
 from acquisition.registration import Registration
 
 __all__ = ["Contour", "extract_contours", "to_measurement_frame", "mirror_average", "MIN_SNR"]
@@ -145,10 +146,8 @@ def extract_contours(image: np.ndarray, edges: np.ndarray, registration: Registr
         One per edge that has a contour, in increasing level.
     """
     img = np.asarray(image, dtype=np.float64)
-    if mask is not None and not np.all(mask):
-        fill = ndimage.maximum_filter(np.where(mask, img, -np.inf), size=5)
-        img = np.where(mask, img, np.where(np.isfinite(fill), fill, img.max()))
-        img[~mask] = np.maximum(img[~mask], np.max(img[mask]) if np.any(mask) else 0.0)
+    if mask is not None:
+        img = fill_invalid(img, mask)
     if symmetrize:
         img = mirror_average(img, registration)
     smooth = ndimage.gaussian_filter(img, smoothing_px) if smoothing_px > 0 else img

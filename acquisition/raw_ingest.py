@@ -27,7 +27,8 @@ Steps (spec, *Sensor*):
 6. **Masking**: a cell with any photosite at or above 98 % of the white level
    is saturated; it and its 8 neighbours are invalid. Hot photosites (above
    10 noise standard deviations and 3x the median of their 3x3 same-colour
-   neighbourhood) invalidate their cell.
+   neighbourhood, in one colour plane only: a real bright feature such as
+   the laser spot stands out in every plane) invalidate their cell.
 7. **Registration**: from the sidecar when it gives the entry point, else
    measured (``acquisition.registration``).
 
@@ -177,10 +178,12 @@ def read_raw(path, sidecar: Sidecar | None = None, dark_frame=None) -> Measureme
     invalid = ndimage.binary_dilation(saturated, structure=np.ones((3, 3), bool))
     greens = [p for p, n in zip(planes, names) if n == "G"]
     a, b = estimate_noise_model(greens[0], greens[1], ~invalid)
-    hot = np.zeros_like(saturated)
+    outlier = []
     for p in planes:
         med = ndimage.median_filter(p, size=3, mode="mirror")
-        hot |= (p - med > 10.0 * np.sqrt(a * np.maximum(med, 0.0) + b)) & (p > 3.0 * np.maximum(med, 1.0))
+        outlier.append((p - med > 10.0 * np.sqrt(a * np.maximum(med, 0.0) + b))
+                       & (p > 3.0 * np.maximum(med, 1.0)))
+    hot = np.sum(outlier, axis=0) == 1
     valid = ~(invalid | hot)
     responses = dict(zip("RGB", channel_responses(sidecar.laser.wavelength_nm)))
     r = np.array([responses[n] for n in names])

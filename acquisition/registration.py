@@ -34,6 +34,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from scipy import ndimage, optimize, special
 
+from acquisition.masking import fill_invalid
+
 __all__ = ["Registration", "register", "RegistrationError"]
 
 
@@ -155,10 +157,7 @@ def register(image: np.ndarray, variance: np.ndarray | None = None, mask: np.nda
         return Registration((float(entry_px[0]), float(entry_px[1])), 0.0, (float(t[0]), float(t[1])),
                             0.0, "sidecar")
     valid = np.ones(image.shape, bool) if mask is None else np.asarray(mask, bool)
-    filled = image.copy()
-    if not valid.all():
-        # saturated pixels are the brightest: fill them with the max of valid data
-        filled[~valid] = np.max(image[valid]) if valid.any() else 0.0
+    filled = fill_invalid(image, valid)
     smooth = ndimage.gaussian_filter(filled, 1.0)
     noise = _noise_level(image, variance, valid)
     peak = float(smooth.max())
@@ -209,7 +208,7 @@ def register(image: np.ndarray, variance: np.ndarray | None = None, mask: np.nda
         ix_axis, iy_axis = float(ix), float(iy)
 
     if entry_px is None:
-        entry, entry_sigma = _edge_fit(filled, variance, ix_axis, iy_axis, direction, radius, noise)
+        entry, entry_sigma = _edge_fit(filled, variance, ix_axis, iy_axis, direction, radius, noise, valid)
     else:
         entry, entry_sigma = (float(entry_px[0]), float(entry_px[1])), 0.0
     return Registration(
@@ -263,8 +262,11 @@ def _symmetry_angle(log_image, weight, cx, cy, radius, guess):
     return a, sigma, (cx - offset * math.sin(a), cy + offset * math.cos(a))
 
 
-def _edge_fit(image, variance, cx, cy, direction, radius, noise):
-    """Entry point from the exponentially modified Gaussian edge along the travel line."""
+def _edge_fit(image, variance, cx, cy, direction, radius, noise, valid=None):
+    """Entry point from the exponentially modified Gaussian edge along the travel line.
+
+    Samples that touch an invalid (saturated) pixel are left out of the fit.
+    """
     c, s = direction
     # the symmetry line passes through the brightest point; refine its offset
     # across the line by the centroid of the cross profile
@@ -279,9 +281,22 @@ def _edge_fit(image, variance, cx, cy, direction, radius, noise):
                       axis=0)
     if variance is not None:
         var = np.mean([_bilinear(np.asarray(variance, float), ox + t * c, oy + t * s)], axis=0) / 3.0
-        sigma_y = np.sqrt(np.maximum(var, (0.01 * profile.max()) ** 2))
+        # a model-error floor of 3 % of the peak: the edge model is not exact,
+        # and without the floor shot-noise weights let the dim tails decide
+        sigma_y = np.sqrt(var + (0.03 * profile.max()) ** 2)
     else:
-        sigma_y = np.full_like(profile, max(noise / math.sqrt(3.0), 0.01 * profile.max()))
+        sigma_y = np.full_like(profile, math.hypot(noise / math.sqrt(3.0), 0.03 * profile.max()))
+    keep = np.ones_like(profile, dtype=bool)
+    if valid is not None and not np.all(valid):
+        near_invalid = ndimage.binary_dilation(~np.asarray(valid, bool))
+        for d in (-0.5, 0.0, 0.5):
+            hit = ndimage.map_coordinates(near_invalid.astype(float),
+                                          [oy + t * s + d * c, ox + t * c - d * s], order=0, mode="nearest")
+            keep &= hit < 0.5
+        if keep.sum() < 12:
+            raise RegistrationError("too much of the laser spot is saturated to find the entry point; "
+                                    "lower the exposure or give `camera.entry_px` in the sidecar")
+    t, profile, sigma_y = t[keep], profile[keep], sigma_y[keep]
     scale = profile.max()
 
     def model(p, x):

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from acquisition.contours import extract_contours
-from acquisition.posterise import log_band_edges
+from acquisition.contour_report import contour_levels
 from acquisition.registration import Registration, register
 from acquisition.shape import describe_contour
 from renderer.phase import parse_phase
@@ -41,11 +41,6 @@ TEARDROP = ["hg:0.3", "hg:0.5", "hg:0.7", "hg:0.8", "hg:0.9", "0.8*hg:0.9+0.2*hg
 APPLE = ["vmf:2", "vmf:3", "vmf:5", "vmf:8", "vmf:12", "0.9*vmf:5+0.1*hg:-0.3",
          "0.8*vmf:8+0.2*iso", "0.9*vmf:3+0.1*vmf:-2"]
 OUTPUT = Path(__file__).with_name("data") / "shape_calibration.json"
-
-
-def contour_levels(smoothed_peak: float, levels: int = 8, floor_fraction: float = 1e-2) -> np.ndarray:
-    """The band edges used for shape: ``levels`` log steps from 1 % of the peak to the peak."""
-    return log_band_edges(smoothed_peak * floor_fraction, smoothed_peak, levels)
 
 
 def measure(radiance, stderr, scene: SlabScene, registration: Registration):

@@ -1,0 +1,213 @@
+"""RAW and posterised ingest: round trips through real DNG files, and bad input."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from acquisition.dng import write_cfa_dng
+from acquisition.load import load_measurement
+from acquisition.measurement import AcquisitionError, Measurement
+from acquisition.contour_report import measure_contours
+from acquisition.sidecar import SidecarError
+from acquisition.synthetic import SensorModel, write_synthetic_acquisition
+from renderer.phase import parse_phase
+from renderer.slab_scene import Medium, SlabScene
+from renderer.slab_tracer import TracerSettings, render_slab
+
+ENTRY = (61.3, 70.6)
+ANGLE_DEG = 25.0
+DIRECTION = (math.cos(math.radians(ANGLE_DEG)), math.sin(math.radians(ANGLE_DEG)))
+SCENE = SlabScene(image_shape=(128, 128), pixel_pitch_mm=0.1, entry_px=ENTRY, travel_direction_px=DIRECTION)
+MEDIUM = Medium(0.99, 0.01, parse_phase("hg:0.5"))
+
+
+@pytest.fixture(scope="module")
+def smooth_render():
+    """A render with its Monte Carlo noise smoothed away, so the sensor noise is all there is."""
+    render = render_slab(SCENE, MEDIUM, TracerSettings(photons=300_000, seed=21))
+    render.radiance = ndimage.gaussian_filter(render.radiance, 1.0)
+    return render
+
+
+@pytest.fixture(scope="module")
+def acquisition(tmp_path_factory, smooth_render):
+    path = tmp_path_factory.mktemp("acq") / "photo.dng"
+    acq = write_synthetic_acquisition(path, SCENE, MEDIUM, render=smooth_render, seed=3,
+                                      include_entry_px=False)
+    # the sidecar must not give the direction either: measure both
+    sidecar = json.loads(path.with_suffix(".json").read_text())
+    sidecar["laser"].pop("travel_direction_px", None)
+    path.with_suffix(".json").write_text(json.dumps(sidecar))
+    return acq, path
+
+
+def test_raw_round_trip_recovers_the_geometry(acquisition):
+    _, path = acquisition
+    m = load_measurement(path)
+    assert m.kind == "raw" and m.pixel_pitch_mm == pytest.approx(0.2)
+    entry_photo = np.array(m.registration.entry_px) * m.grid_scale + m.grid_offset
+    assert np.hypot(*(entry_photo - ENTRY)) < 0.5  # photo pixels (issue 4)
+    got = math.degrees(math.atan2(m.registration.travel_direction_px[1], m.registration.travel_direction_px[0]))
+    assert abs(got - ANGLE_DEG) < 2.0
+
+
+def test_raw_signal_is_proportional_to_the_render_within_the_noise(acquisition, smooth_render):
+    acq, path = acquisition
+    m = load_measurement(path)
+    sensor = acq.sensor
+    exposure = acq.to_dict()["exposure_e_mm2_sr"] if hasattr(acq, "to_dict") else None
+    cells = smooth_render.radiance.reshape(64, 2, 64, 2).mean(axis=(1, 3))
+    use = m.valid & (cells > 0.05 * cells.max())
+    ratio = m.signal[use] / cells[use]
+    scale = np.median(ratio)
+    if exposure is not None:  # green-equivalent DN per unit radiance = gain * exposure
+        assert scale == pytest.approx(sensor.gain_dn_per_electron * exposure, rel=0.02)
+    z = (m.signal[use] - scale * cells[use]) / np.sqrt(m.variance[use])
+    assert abs(np.mean(z)) < 0.2 and np.mean(z**2) < 2.0
+
+
+def test_noise_model_recovers_the_sensor(acquisition):
+    acq, path = acquisition
+    m = load_measurement(path)
+    gain = acq.sensor.gain_dn_per_electron
+    read_dn2 = (gain * acq.sensor.read_noise_electrons) ** 2
+    assert m.noise_model["a"] == pytest.approx(gain, rel=0.15)
+    assert m.noise_model["b"] == pytest.approx(read_dn2, rel=0.5)
+
+
+def test_measurement_round_trips_through_npz(acquisition, tmp_path):
+    _, path = acquisition
+    m = load_measurement(path)
+    again = Measurement.load(m.save(tmp_path / "m.npz"))
+    np.testing.assert_array_equal(again.signal, m.signal)
+    assert again.registration == m.registration and again.sidecar == m.sidecar
+
+
+def test_saturated_photosites_are_masked_and_reported(tmp_path, smooth_render):
+    path = tmp_path / "bright.dng"
+    full_scale = SensorModel().full_scale_electrons
+    acq = write_synthetic_acquisition(path, SCENE, MEDIUM, render=smooth_render, seed=4,
+                                      exposure_e_mm2_sr=3 * full_scale / smooth_render.radiance.max())
+    m = load_measurement(path)
+    assert acq.saturated_fraction > 0
+    assert m.saturation_fraction > 0 and not m.valid.all()
+    cfa = acq.cfa.reshape(64, 2, 64, 2)
+    saturated_cells = (cfa >= acq.sensor.white_level_dn).any(axis=(1, 3))
+    assert not np.any(m.valid & saturated_cells)
+
+
+def test_all_saturated_glow_is_rejected(tmp_path, smooth_render):
+    path = tmp_path / "blown.dng"
+    full_scale = SensorModel().full_scale_electrons
+    write_synthetic_acquisition(path, SCENE, MEDIUM, render=smooth_render, seed=4,
+                                exposure_e_mm2_sr=200 * full_scale / smooth_render.radiance.max())
+    with pytest.raises(AcquisitionError, match="saturated; lower the exposure"):
+        load_measurement(path)
+
+
+def test_hot_pixel_is_masked(tmp_path, acquisition):
+    acq, path = acquisition
+    cfa = acq.cfa.copy()
+    cfa[5, 7] = 9000  # a dark corner photosite, hot
+    hot = tmp_path / "photo.dng"
+    write_cfa_dng(hot, cfa, acq.sensor.black_level_dn, acq.sensor.white_level_dn)
+    shutil.copy(path.with_suffix(".json"), hot.with_suffix(".json"))
+    m = load_measurement(hot)
+    assert not m.valid[2, 3]
+    assert m.valid[10:20, 10:20].all()
+
+
+def _copy_sidecar(src, dst):
+    shutil.copy(src.with_suffix(".json"), dst.with_suffix(".json"))
+
+
+def test_not_an_image_is_a_clear_error(tmp_path, acquisition):
+    _, path = acquisition
+    bad = tmp_path / "photo.dng"
+    bad.write_text("this is not a photograph\n")
+    _copy_sidecar(path, bad)
+    with pytest.raises(AcquisitionError, match="photo.dng: .*(not a RAW|corrupt)"):
+        load_measurement(bad)
+
+
+def test_truncated_dng_is_a_clear_error(tmp_path, acquisition):
+    _, path = acquisition
+    bad = tmp_path / "photo.dng"
+    bad.write_bytes(path.read_bytes()[:4000])
+    _copy_sidecar(path, bad)
+    with pytest.raises(AcquisitionError, match="photo.dng: "):
+        load_measurement(bad)
+
+
+def test_dark_image_has_no_glow(tmp_path, acquisition):
+    acq, path = acquisition
+    rng = np.random.default_rng(0)
+    cfa = (acq.sensor.black_level_dn + rng.normal(0, 1.5, acq.cfa.shape)).round().astype(np.uint16)
+    dark = tmp_path / "photo.dng"
+    write_cfa_dng(dark, cfa, acq.sensor.black_level_dn, acq.sensor.white_level_dn)
+    _copy_sidecar(path, dark)
+    with pytest.raises(AcquisitionError, match="no laser glow"):
+        load_measurement(dark)
+
+
+def test_glow_cut_by_the_border_is_rejected(tmp_path):
+    scene = SlabScene(image_shape=(64, 64), pixel_pitch_mm=0.1, entry_px=(3.0, 32.0))
+    path = tmp_path / "edge.dng"
+    write_synthetic_acquisition(path, scene, MEDIUM, TracerSettings(photons=60_000, seed=5), seed=1,
+                                include_entry_px=True)
+    m = load_measurement(path)
+    with pytest.raises(AcquisitionError, match="cut by the image border"):
+        measure_contours(m)
+
+
+def test_bad_sidecar_is_rejected(tmp_path, acquisition):
+    _, path = acquisition
+    bad = tmp_path / "photo.dng"
+    shutil.copy(path, bad)
+    sidecar = json.loads(path.with_suffix(".json").read_text())
+    sidecar["slab"]["ior"] = 0.8
+    bad.with_suffix(".json").write_text(json.dumps(sidecar))
+    with pytest.raises(SidecarError, match="slab.ior"):
+        load_measurement(bad)
+
+
+def test_posterised_png_round_trip(acquisition):
+    _, path = acquisition
+    m = load_measurement(path.with_suffix(".png"))
+    assert m.kind == "posterised" and m.levels == 8
+    assert m.band.min() == 0 and m.band.max() == 7
+    got = math.degrees(math.atan2(m.registration.travel_direction_px[1], m.registration.travel_direction_px[0]))
+    assert abs(got - ANGLE_DEG) < 2.0
+    report = measure_contours(m)
+    assert len(report.contours) >= 5
+
+
+def test_posterised_image_with_one_level_is_rejected(tmp_path, acquisition):
+    import cv2
+
+    _, path = acquisition
+    flat = tmp_path / "photo.png"
+    cv2.imwrite(str(flat), np.full((64, 64), 128, np.uint8))
+    _copy_sidecar(path, flat)
+    with pytest.raises(AcquisitionError, match="single grey level"):
+        load_measurement(flat)
+
+
+def test_jpeg_posterised_levels_survive_compression(tmp_path, acquisition):
+    import cv2
+
+    _, path = acquisition
+    grey = cv2.imread(str(path.with_suffix(".png")), cv2.IMREAD_UNCHANGED)
+    jpeg = tmp_path / "photo.jpg"
+    cv2.imwrite(str(jpeg), grey, [cv2.IMWRITE_JPEG_QUALITY, 90])
+    _copy_sidecar(path, jpeg)
+    m = load_measurement(jpeg)
+    assert m.levels == 8
+    png = load_measurement(path.with_suffix(".png"))
+    assert np.mean(m.band == png.band) > 0.97

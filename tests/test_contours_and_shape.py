@@ -1,0 +1,76 @@
+"""Contours: sub-pixel accuracy on analytic glows; shape descriptors; shape class of renders."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from acquisition.contours import extract_contours, mirror_average
+from acquisition.registration import Registration
+from acquisition.shape import classify_contours, describe_contour
+
+REG = Registration((63.3, 64.1), 0.0, (1.0, 0.0), 0.0, "truth")
+
+
+def _grid(n=128):
+    yy, xx = np.mgrid[0:n, 0:n].astype(float)
+    return xx - REG.entry_px[0], yy - REG.entry_px[1]
+
+
+def test_contours_of_a_gaussian_are_circles_to_a_twentieth_of_a_pixel():
+    # I = exp(-r^2 / (2 s^2)): the contour at level L is the circle
+    # r = s sqrt(2 ln(1/L)). Sub-pixel refinement must find it (no smoothing).
+    dx, dy = _grid()
+    s = 12.0
+    image = np.exp(-(dx**2 + dy**2) / (2 * s * s))
+    edges = np.array([0.05, 0.2, 0.5, 0.8, 1.0])
+    contours = extract_contours(image, edges, REG, pixel_pitch_mm=0.1, smoothing_px=0.0)
+    assert [c.edge_index for c in contours] == [0, 1, 2, 3]
+    for c in contours:
+        radius = np.hypot(*(c.points_px - np.array(REG.entry_px)).T)
+        expected = s * math.sqrt(2 * math.log(1 / c.level))
+        assert np.mean(radius) == pytest.approx(expected, abs=0.05)
+        assert np.max(np.abs(radius - expected)) < 0.15
+        # mm, relative to the entry point
+        assert np.mean(np.hypot(*c.points_mm.T)) == pytest.approx(0.1 * expected, abs=0.005)
+        assert not c.touches_border
+
+
+def test_a_dimpled_glow_is_an_apple_and_an_egg_a_teardrop():
+    dx, dy = _grid()
+    r = np.hypot(dx, dy)
+    phi = np.arctan2(dy, dx)
+    # teardrop: an egg, longer forward than backward
+    egg = np.exp(-np.hypot(dx / np.where(dx > 0, 18.0, 11.0), dy / 12.0) ** 2)
+    # apple: a cardioid-like radius with a notch at the back (phi = pi)
+    notch = 1.0 - 0.35 * np.exp(-((np.abs(phi) - math.pi) / 0.35) ** 2)
+    apple = np.exp(-(r / (15.0 * notch)) ** 2)
+    edges = np.array([0.1, 0.3, 0.6, 1.0])
+    egg_class = classify_contours(extract_contours(egg, edges, REG, 0.1, smoothing_px=0.0))
+    apple_class = classify_contours(extract_contours(apple, edges, REG, 0.1, smoothing_px=0.0))
+    assert egg_class.shape_class == "teardrop"
+    assert apple_class.shape_class == "apple"
+    shapes = [describe_contour(c) for c in extract_contours(egg, edges, REG, 0.1, smoothing_px=0.0)]
+    assert all(s.solidity > 0.99 and s.forward_ratio > 1.3 for s in shapes)
+
+
+def test_mirror_average_of_a_symmetric_image_changes_nothing_and_halves_noise(rng):
+    dx, dy = _grid()
+    image = np.exp(-(dx**2 + dy**2) / 200.0)
+    np.testing.assert_allclose(mirror_average(image, REG), image, atol=1e-3)
+    noise = rng.normal(size=image.shape)
+    # the mirror of row y is row 2 * 64.1 - y: bilinear weights 0.8 / 0.2 keep
+    # 0.8^2 + 0.2^2 of the variance, so the mean has (1 + 0.68) / 4
+    f = (2 * REG.entry_px[1]) % 1.0
+    expected = (1.0 + (1 - f) ** 2 + f**2) / 4.0
+    assert np.var(mirror_average(noise, REG)[20:-20, 20:-20]) == pytest.approx(expected, rel=0.05)
+
+
+def test_contour_cut_by_the_border_is_flagged():
+    dx, dy = _grid()
+    image = np.exp(-(dx**2 + dy**2) / (2 * 60.0**2))
+    contours = extract_contours(image, np.array([0.3, 0.9, 1.0]), REG, 0.1, smoothing_px=0.0)
+    assert contours[0].touches_border and not contours[1].touches_border
+    assert classify_contours(contours[:1]).shape_class == "unknown"
