@@ -1,0 +1,189 @@
+"""Phase-function families to fit (Sec. 3.3, 8.1), and their unbounded coordinates.
+
+Each family is a set of named parameters with physical bounds, a map to
+unbounded coordinates for the optimiser and the sampler (a logistic map of
+each bounded interval, so every real vector is a valid phase function), and
+a builder of the :class:`~renderer.phase.PhaseFunction`.
+
+=========  ============================================  =====================
+family     phase function                                parameters
+=========  ============================================  =====================
+hg         HG(g)                                         g in [0, 0.98]
+vmf        vMF(kappa)                                    kappa in [0.05, 150]
+hg+iso     w HG(g) + (1 - w) iso                         g, w in [0.05, 1]
+vmf+iso    w vMF(kappa) + (1 - w) iso                    kappa, w
+hg+hg      w HG(g_f) + (1 - w) HG(g_b)                   g_f, g_b in [-0.95, 0], w in [0.5, 1]
+vmf+hg     w vMF(kappa_f) + (1 - w) HG(g_b)              kappa_f, g_b, w
+hg+vmf     w HG(g_f) + (1 - w) vMF(kappa_b)              g_f, kappa_b in [-150, -0.05], w
+vmf+vmf    w vMF(kappa_f) + (1 - w) vMF(kappa_b)         kappa_f, kappa_b, w
+=========  ============================================  =====================
+
+The forward lobe is forward and the backward lobe backward by construction
+(their bounds), and ``w >= 0.5`` keeps the forward lobe the main one. C-bar
+>= 0 (the paper's set, Sec. 4.1) is checked by :meth:`Family.feasible`; the
+fit treats an infeasible point as having no likelihood. kappa is mapped on a
+log scale (its effect on the phase function is roughly logarithmic).
+Optionally ``sigma_s_per_mm`` and ``sigma_a_per_mm`` are fitted too, on log
+scales, within [0.05, 50] and [1e-4, 5] per mm.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from renderer.phase import HenyeyGreenstein, Isotropic, Mixture, PhaseFunction, VonMisesFisher
+
+__all__ = ["Parameter", "Family", "FAMILIES", "family", "FamilyError"]
+
+
+class FamilyError(ValueError):
+    """An unknown family name or a parameter vector of the wrong size."""
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """A bounded parameter; ``log`` maps it on a log scale of its magnitude."""
+
+    name: str
+    lo: float
+    hi: float
+    log: bool = False
+
+    def _edges(self):
+        if self.log:
+            sign = -1.0 if self.hi < 0 else 1.0
+            a, b = sorted((math.log(abs(self.lo)), math.log(abs(self.hi))))
+            return sign, a, b
+        return 1.0, self.lo, self.hi
+
+    def to_unbounded(self, value: float) -> float:
+        sign, a, b = self._edges()
+        x = math.log(abs(value)) if self.log else value
+        f = (x - a) / (b - a)
+        f = min(max(f, 1e-12), 1.0 - 1e-12)
+        return math.log(f / (1.0 - f))
+
+    def from_unbounded(self, z: float) -> float:
+        sign, a, b = self._edges()
+        f = 0.5 * (1.0 + math.tanh(0.5 * float(np.clip(z, -700.0, 700.0))))  # logistic
+        x = a + f * (b - a)
+        value = sign * math.exp(x) if self.log else x
+        return min(max(value, min(self.lo, self.hi)), max(self.lo, self.hi))
+
+
+_G_FORWARD = Parameter("g", 0.0, 0.98)
+_KAPPA_FORWARD = Parameter("kappa", 0.05, 150.0, log=True)
+_WEIGHT_ISO = Parameter("w", 0.05, 1.0)
+_WEIGHT_MIX = Parameter("w", 0.5, 1.0)
+_G_BACKWARD = Parameter("g_b", -0.95, 0.0)
+_KAPPA_BACKWARD = Parameter("kappa_b", -150.0, -0.05, log=True)
+_MEDIUM = (Parameter("sigma_s_per_mm", 0.05, 50.0, log=True),
+           Parameter("sigma_a_per_mm", 1e-4, 5.0, log=True))
+
+
+def _lobe(kind: str, value: float) -> PhaseFunction:
+    return HenyeyGreenstein(value) if kind == "hg" else VonMisesFisher(value)
+
+
+@dataclass(frozen=True)
+class Family:
+    """A phase-function family (module docstring).
+
+    Attributes
+    ----------
+    name : str
+    parameters : tuple of Parameter
+        Phase-function parameters, then the medium's when ``fit_medium``.
+    fit_medium : bool
+    """
+
+    name: str
+    parameters: tuple
+    fit_medium: bool = False
+    _forward: str = field(default="hg", repr=False)
+    _second: str | None = field(default=None, repr=False)
+
+    @property
+    def names(self) -> list[str]:
+        return [p.name for p in self.parameters]
+
+    @property
+    def dimension(self) -> int:
+        return len(self.parameters)
+
+    @property
+    def has_vmf_forward_lobe(self) -> bool:
+        return self._forward == "vmf"
+
+    def with_medium(self, fit_medium: bool = True) -> "Family":
+        params = tuple(p for p in self.parameters if p not in _MEDIUM)
+        if fit_medium:
+            params = params + _MEDIUM
+        return Family(self.name, params, fit_medium, self._forward, self._second)
+
+    def _values(self, values) -> list[float]:
+        values = [float(v) for v in np.atleast_1d(values)]
+        if len(values) != self.dimension:
+            raise FamilyError(f"family {self.name!r} has {self.dimension} parameters "
+                              f"({', '.join(self.names)}), got {len(values)}")
+        return values
+
+    def phase(self, values) -> PhaseFunction:
+        """The phase function at natural parameter ``values``."""
+        v = self._values(values)
+        forward = _lobe(self._forward, v[0])
+        if self._second is None:
+            return forward
+        if self._second == "iso":
+            return Mixture(v[1], forward, Isotropic())
+        backward = _lobe(self._second, v[1])
+        return Mixture(v[2], forward, backward)
+
+    def medium(self, values) -> tuple[float, float] | None:
+        """(sigma_s, sigma_a) when the medium is fitted, else None."""
+        if not self.fit_medium:
+            return None
+        v = self._values(values)
+        return v[-2], v[-1]
+
+    def feasible(self, values) -> bool:
+        """C-bar >= 0 (Sec. 4.1)."""
+        return self.phase(values).mean_cosine >= 0.0
+
+    def to_unbounded(self, values) -> np.ndarray:
+        return np.array([p.to_unbounded(x) for p, x in zip(self.parameters, self._values(values))])
+
+    def from_unbounded(self, z) -> np.ndarray:
+        z = np.atleast_1d(np.asarray(z, dtype=np.float64))
+        if z.shape != (self.dimension,):
+            raise FamilyError(f"family {self.name!r} takes {self.dimension} coordinates, got {z.shape}")
+        return np.array([p.from_unbounded(x) for p, x in zip(self.parameters, z)])
+
+    def centre(self) -> np.ndarray:
+        """A feasible interior starting point (the middle of every mapped interval)."""
+        return self.from_unbounded(np.zeros(self.dimension))
+
+
+FAMILIES: dict[str, Family] = {
+    "hg": Family("hg", (_G_FORWARD,), _forward="hg"),
+    "vmf": Family("vmf", (_KAPPA_FORWARD,), _forward="vmf"),
+    "hg+iso": Family("hg+iso", (_G_FORWARD, _WEIGHT_ISO), _forward="hg", _second="iso"),
+    "vmf+iso": Family("vmf+iso", (_KAPPA_FORWARD, _WEIGHT_ISO), _forward="vmf", _second="iso"),
+    "hg+hg": Family("hg+hg", (_G_FORWARD, _G_BACKWARD, _WEIGHT_MIX), _forward="hg", _second="hg"),
+    "vmf+hg": Family("vmf+hg", (_KAPPA_FORWARD, _G_BACKWARD, _WEIGHT_MIX), _forward="vmf", _second="hg"),
+    "hg+vmf": Family("hg+vmf", (_G_FORWARD, _KAPPA_BACKWARD, _WEIGHT_MIX), _forward="hg", _second="vmf"),
+    "vmf+vmf": Family("vmf+vmf", (_KAPPA_FORWARD, _KAPPA_BACKWARD, _WEIGHT_MIX), _forward="vmf",
+                      _second="vmf"),
+}
+
+
+def family(name: str, fit_medium: bool = False) -> Family:
+    """The family called ``name``; an unknown name lists the valid ones."""
+    try:
+        found = FAMILIES[name.strip().lower()]
+    except KeyError:
+        raise FamilyError(f"unknown family {name!r}; valid families: {', '.join(FAMILIES)}") from None
+    return found.with_medium(fit_medium)

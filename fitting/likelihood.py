@@ -1,0 +1,159 @@
+"""Likelihoods of a measurement given a forward-model render.
+
+RAW measurements (Gaussian, Poisson-Gaussian variance). With data d_i, its
+noise variance v_i (``Measurement.variance``), the render m_i and its Monte
+Carlo variance u_i, and the unknown exposure scale s (laser power times
+exposure: never known well enough to fix),
+
+    log L(s) = -1/2 sum_i [ (d_i - s m_i)^2 / (v_i + s^2 u_i) + log(2 pi (v_i + s^2 u_i)) ].
+
+s is profiled out: the weighted least-squares ``s = sum(d m / V) / sum(m^2 / V)``
+with ``V = v + s^2 u``, iterated to a fixed point (three steps suffice: the
+render's variance is a small part of V). Invalid (saturated) pixels are not
+used.
+
+Posterised measurements (only band boundaries are data). Pixel i lies in
+band k_i; the band edges are equal steps rho of log intensity (spec,
+``acquisition.posterise``) at an unknown offset. With l_i = log m_i and a
+noise sigma_i of log intensity (render noise u_i / m_i^2 plus a jitter
+``LOG_JITTER`` for the camera and quantisation),
+
+    P(k | l) = Phi((c + (k + 1) rho - l) / sigma) - Phi((c + k rho - l) / sigma),
+
+the lowest band open below and the highest open above; the offset c and the
+step rho are profiled out numerically (Nelder-Mead in (c, log rho)).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import optimize, special
+
+__all__ = ["LikelihoodResult", "raw_log_likelihood", "posterised_log_likelihood", "LOG_JITTER"]
+
+#: Noise of log intensity at a band boundary beyond the render's (camera noise, quantisation).
+LOG_JITTER = 0.05
+
+
+@dataclass(frozen=True)
+class LikelihoodResult:
+    """One likelihood evaluation.
+
+    Attributes
+    ----------
+    log_likelihood : float
+        At the profiled nuisance parameters; finite (``-inf`` never escapes:
+        an impossible model gets ``-1e300``).
+    scale : float
+        The profiled exposure scale (RAW) or exp(offset) (posterised).
+    chi2 : float
+        Sum of squared normalised residuals (RAW); -2 log L (posterised).
+    n_pixels : int
+        Pixels used.
+    nuisance : tuple of float
+        The profiled nuisance parameters: (s,) or (c, rho).
+    """
+
+    log_likelihood: float
+    scale: float
+    chi2: float
+    n_pixels: int
+    nuisance: tuple = ()
+
+
+_IMPOSSIBLE = -1e300
+
+
+def raw_log_likelihood(data, data_variance, valid, model, model_variance=None,
+                       iterations: int = 3) -> LikelihoodResult:
+    """Gaussian log-likelihood with the exposure scale profiled out (module docstring)."""
+    d = np.asarray(data, dtype=np.float64)
+    v = np.asarray(data_variance, dtype=np.float64)
+    m = np.asarray(model, dtype=np.float64)
+    u = np.zeros_like(m) if model_variance is None else np.asarray(model_variance, dtype=np.float64)
+    use = np.asarray(valid, bool) & np.isfinite(d) & np.isfinite(m) & (v > 0)
+    d, v, m, u = d[use], v[use], m[use], u[use]
+    n = int(use.sum())
+    if n == 0 or not np.any(m > 0):
+        return LikelihoodResult(_IMPOSSIBLE, 0.0, math.inf, n, (0.0,))
+    big_v = v
+    s = 0.0
+    for _ in range(max(int(iterations), 1)):
+        s = float(np.sum(d * m / big_v) / max(np.sum(m * m / big_v), 1e-300))
+        s = max(s, 0.0)
+        big_v = v + s * s * u
+    resid2 = (d - s * m) ** 2 / big_v
+    chi2 = float(np.sum(resid2))
+    log_l = -0.5 * (chi2 + float(np.sum(np.log(2.0 * math.pi * big_v))))
+    if not math.isfinite(log_l):
+        log_l = _IMPOSSIBLE
+    return LikelihoodResult(log_l, s, chi2, n, (s,))
+
+
+def _band_log_probability(band, top_band, log_model, sigma, offset, step):
+    lower = (offset + band * step - log_model) / sigma
+    upper = (offset + (band + 1) * step - log_model) / sigma
+    # the lowest band has no lower edge, the top band no upper one
+    lower = np.where(band <= 0, -np.inf, lower)
+    upper = np.where(band >= top_band, np.inf, upper)
+    # P = Phi(upper) - Phi(lower), in a cancellation-free form on either tail
+    both_high = lower > 0
+    p = np.where(both_high,
+                 0.5 * (special.erfc(lower / math.sqrt(2)) - special.erfc(upper / math.sqrt(2))),
+                 0.5 * (special.erfc(-upper / math.sqrt(2)) - special.erfc(-lower / math.sqrt(2))))
+    return np.log(np.maximum(p, 1e-300))
+
+
+def posterised_log_likelihood(band, valid, model, model_variance=None,
+                              initial: tuple[float, float] | None = None) -> LikelihoodResult:
+    """Band likelihood with the band offset and step profiled out (module docstring).
+
+    Parameters
+    ----------
+    band : ndarray of int
+        Band index of every pixel (0 = darkest).
+    valid : ndarray of bool
+    model : ndarray
+        The render (any positive scale).
+    model_variance : ndarray, optional
+        The render's Monte Carlo variance.
+    initial : (offset, step), optional
+        Starting point for the profiling (a previous evaluation's ``nuisance``).
+    """
+    k = np.asarray(band, dtype=np.int64)
+    m = np.asarray(model, dtype=np.float64)
+    use = np.asarray(valid, bool) & np.isfinite(m)
+    positive = m[use & (m > 0)]
+    if positive.size == 0:
+        return LikelihoodResult(_IMPOSSIBLE, 0.0, math.inf, int(use.sum()), (0.0, 0.0))
+    floor = positive.min() * 1e-3
+    log_m = np.log(np.maximum(m, floor))[use]
+    rel_var = np.zeros_like(log_m) if model_variance is None else (
+        np.asarray(model_variance, dtype=np.float64)[use] / np.maximum(m[use], floor) ** 2)
+    sigma = np.sqrt(LOG_JITTER**2 + np.minimum(rel_var, 4.0))
+    kk = k[use]
+    top = int(k.max())
+    if initial is None:
+        # the brightest and the darkest bands bracket the log range of the model
+        hi = np.percentile(log_m[kk == top], 50) if np.any(kk == top) else log_m.max()
+        lo_sel = kk == 1
+        lo = np.percentile(log_m[lo_sel], 50) if np.any(lo_sel) else log_m.min()
+        step0 = max((hi - lo) / max(top - 1, 1), 0.05)
+        offset0 = lo - 1.5 * step0
+        initial = (offset0, step0)
+
+    def negative(p):
+        offset, log_step = p
+        return -float(np.sum(_band_log_probability(kk, top, log_m, sigma, offset, math.exp(log_step))))
+
+    start = np.array([initial[0], math.log(max(initial[1], 1e-3))])
+    res = optimize.minimize(negative, start, method="Nelder-Mead",
+                            options={"xatol": 1e-4, "fatol": 1e-6, "maxiter": 400})
+    offset, step = float(res.x[0]), float(math.exp(res.x[1]))
+    log_l = -float(res.fun)
+    if not math.isfinite(log_l):
+        log_l = _IMPOSSIBLE
+    return LikelihoodResult(log_l, math.exp(-offset), -2.0 * log_l, int(use.sum()), (offset, step))

@@ -1,0 +1,48 @@
+"""Families: bounds, unbounded coordinates, lobe directions, C-bar >= 0."""
+
+import numpy as np
+import pytest
+
+from fitting.families import FAMILIES, FamilyError, family
+from renderer.phase import Mixture
+
+
+@pytest.mark.parametrize("name", list(FAMILIES))
+def test_every_real_vector_maps_to_a_valid_phase_function(name, rng):
+    fam = family(name)
+    for z in rng.normal(scale=5.0, size=(200, fam.dimension)):
+        values = fam.from_unbounded(z)
+        for p, v in zip(fam.parameters, values):
+            assert min(p.lo, p.hi) <= v <= max(p.lo, p.hi)
+        phase = fam.phase(values)
+        assert np.isfinite(phase.mean_cosine)
+        if isinstance(phase, Mixture) and name not in ("hg+iso", "vmf+iso"):
+            assert phase.first.mean_cosine >= 0.0 >= phase.second.mean_cosine  # forward / backward
+
+
+@pytest.mark.parametrize("name", list(FAMILIES))
+def test_unbounded_coordinates_round_trip(name, rng):
+    fam = family(name, fit_medium=True)
+    for z in rng.normal(size=(50, fam.dimension)):
+        values = fam.from_unbounded(z)
+        np.testing.assert_allclose(fam.from_unbounded(fam.to_unbounded(values)), values, rtol=1e-9)
+
+
+def test_medium_parameters_are_appended_and_read_back():
+    fam = family("vmf+hg", fit_medium=True)
+    assert fam.names == ["kappa", "g_b", "w", "sigma_s_per_mm", "sigma_a_per_mm"]
+    assert fam.medium([10.0, -0.3, 0.9, 1.96, 0.04]) == (1.96, 0.04)
+    assert family("vmf+hg").medium([10.0, -0.3, 0.9]) is None
+
+
+def test_feasibility_is_nonnegative_mean_cosine():
+    fam = family("hg+hg")
+    assert fam.feasible([0.5, -0.3, 0.9])
+    assert not fam.feasible([0.05, -0.9, 0.5])
+
+
+def test_unknown_family_lists_the_valid_ones():
+    with pytest.raises(FamilyError, match="valid families: hg, vmf, hg\\+iso"):
+        family("mie")
+    with pytest.raises(FamilyError, match="has 3 parameters"):
+        family("hg+hg").phase([0.5])
