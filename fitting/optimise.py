@@ -1,0 +1,239 @@
+"""Best fits by rendering in the loop, with NLopt.
+
+For one family, the objective is minus the log-likelihood of the measurement
+(``fitting.likelihood``) given a render of the laser-slab forward model
+(``renderer.slab_tracer``) on the measurement's grid. The search runs in
+the unit box of the family's mapped parameters (``fitting.families``), in
+three stages with a growing photon budget:
+
+1. **global**: NLopt ``GN_CRS2_LM`` (controlled random search with local
+   mutation) with ``global_evaluations`` renders of ``photons`` photons;
+2. **local**: NLopt ``LN_BOBYQA`` from the global optimum, with 4x the
+   photons, relative tolerance ``xtol_rel`` on the unit coordinates and at
+   most ``local_evaluations`` renders;
+3. **verification**: a fresh render (new seed) with 16x the photons at the
+   optimum; its log-likelihood is the one reported.
+
+Within a stage every render uses the same seed (common random numbers), so
+the objective is a smooth function of the parameters rather than noise. The
+result says why each stage stopped (NLopt's return code and message).
+Parameters are clipped to their bounds by construction.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Callable
+
+import nlopt
+import numpy as np
+
+from acquisition.measurement import Measurement
+from fitting.families import Family
+from fitting.likelihood import LikelihoodResult, posterised_log_likelihood, raw_log_likelihood
+from renderer.phase import describe
+from renderer.slab_scene import Medium, SlabScene
+from renderer.slab_tracer import TracerSettings, render_slab
+
+__all__ = ["FitResult", "FitSettings", "fit_family", "ForwardModel"]
+
+_NLOPT_MESSAGES = {
+    nlopt.SUCCESS: "success", nlopt.STOPVAL_REACHED: "stopval reached",
+    nlopt.FTOL_REACHED: "ftol reached", nlopt.XTOL_REACHED: "xtol reached",
+    nlopt.MAXEVAL_REACHED: "maximum evaluations reached", nlopt.MAXTIME_REACHED: "maximum time reached",
+    nlopt.FAILURE: "failure", nlopt.INVALID_ARGS: "invalid arguments",
+    nlopt.OUT_OF_MEMORY: "out of memory", nlopt.ROUNDOFF_LIMITED: "roundoff limited",
+    nlopt.FORCED_STOP: "forced stop",
+}
+
+
+@dataclass(frozen=True)
+class FitSettings:
+    """Budgets and tolerances of :func:`fit_family`.
+
+    Attributes
+    ----------
+    photons : int
+        Photons per render in the global stage (4x local, 16x verification).
+    global_evaluations, local_evaluations : int
+        Render budgets of the two search stages.
+    xtol_rel : float
+        Relative tolerance on the unit-box coordinates (local stage).
+    seed : int
+        Seed of the common random numbers.
+    """
+
+    photons: int = 30_000
+    global_evaluations: int = 40
+    local_evaluations: int = 40
+    xtol_rel: float = 1e-3
+    seed: int = 1
+
+
+@dataclass
+class FitResult:
+    """The best fit of one family.
+
+    Attributes
+    ----------
+    family : str
+    parameters : dict
+        Natural parameter values by name.
+    phase : str
+        The fitted phase function's text form.
+    mean_cosine, D_C, C2 : float
+        Its functionals (Eq. 5, 9, Sec. 7.1).
+    log_likelihood : float
+        From the verification render.
+    chi2_per_pixel : float
+    scale : float
+        The profiled exposure scale.
+    nfev : int
+        Renders made.
+    success : bool
+    status : dict
+        Per stage: NLopt return code and message.
+    seconds : float
+    skipped : list of str
+        What the forward model skipped (from the verification render).
+    """
+
+    family: str
+    parameters: dict
+    phase: str
+    mean_cosine: float
+    D_C: float  # noqa: N815
+    C2: float  # noqa: N815
+    log_likelihood: float
+    chi2_per_pixel: float
+    scale: float
+    nfev: int
+    success: bool
+    status: dict
+    seconds: float
+    skipped: list = field(default_factory=list)
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self))
+
+    @classmethod
+    def from_json(cls, text: str) -> "FitResult":
+        return cls(**json.loads(text))
+
+
+class ForwardModel:
+    """Renders and scores a measurement for natural parameters of a family."""
+
+    def __init__(self, measurement: Measurement, family: Family):
+        self.measurement = measurement
+        self.family = family
+        self.scene = SlabScene(**measurement.to_scene_kwargs())
+        coefficients = measurement.sidecar.medium_coefficients
+        if coefficients is None and not family.fit_medium:
+            raise ValueError("the sidecar gives no `medium`: fit it too (`fit_medium=True`, "
+                             "`slabfit fit --fit-medium`)")
+        self.coefficients = coefficients
+        self.renders = 0
+
+    def medium(self, values) -> Medium:
+        fitted = self.family.medium(values)
+        sigma_s, sigma_a = fitted if fitted is not None else self.coefficients
+        return Medium(sigma_s, sigma_a, self.family.phase(values))
+
+    def score(self, values, photons: int, seed: int) -> tuple[LikelihoodResult, object]:
+        render = render_slab(self.scene, self.medium(values), TracerSettings(photons=photons, seed=seed,
+                                                                               batches=8))
+        self.renders += 1
+        m = self.measurement
+        if m.kind == "raw":
+            like = raw_log_likelihood(m.signal, m.variance, m.valid, render.radiance, render.stderr**2)
+        else:
+            like = posterised_log_likelihood(m.band, m.valid, render.radiance, render.stderr**2)
+        return like, render
+
+
+def _unit_to_values(family: Family, unit) -> np.ndarray:
+    unit = np.clip(np.asarray(unit, dtype=np.float64), 1e-9, 1.0 - 1e-9)
+    return family.from_unbounded(np.log(unit / (1.0 - unit)))
+
+
+def fit_family(measurement: Measurement, family: Family, settings: FitSettings | None = None,
+               progress: Callable[[dict], None] | None = None) -> FitResult:
+    """Best fit of ``family`` to ``measurement`` (module docstring).
+
+    Parameters
+    ----------
+    progress : callable, optional
+        Called after every render with ``{"stage", "nfev", "best_log_likelihood"}``.
+    """
+    settings = settings or FitSettings()
+    model = ForwardModel(measurement, family)
+    started = time.perf_counter()
+    best = {"value": math.inf, "unit": None}
+    status = {}
+
+    def objective_for(stage: str, photons: int):
+        def objective(unit, grad):
+            values = _unit_to_values(family, unit)
+            if not family.feasible(values):
+                return 1e300
+            like, _ = model.score(values, photons, settings.seed)
+            value = -like.log_likelihood
+            if value < best["value"]:
+                best["value"], best["unit"] = value, np.array(unit, dtype=float)
+            if progress is not None:
+                progress({"stage": stage, "nfev": model.renders, "best_log_likelihood": -best["value"]})
+            return float(value)
+        return objective
+
+    dim = family.dimension
+    start = np.full(dim, 0.5)
+    # global stage
+    glob = nlopt.opt(nlopt.GN_CRS2_LM, dim)
+    glob.set_lower_bounds(np.zeros(dim))
+    glob.set_upper_bounds(np.ones(dim))
+    glob.set_min_objective(objective_for("global", settings.photons))
+    glob.set_maxeval(int(settings.global_evaluations))
+    glob.set_population(max(10 * (dim + 1) // 2, dim + 2))
+    glob.set_local_optimizer(nlopt.opt(nlopt.LN_BOBYQA, dim))
+    try:
+        glob_x = glob.optimize(start)
+        code = glob.last_optimize_result()
+    except (nlopt.RoundoffLimited, RuntimeError) as err:
+        glob_x, code = best["unit"] if best["unit"] is not None else start, nlopt.FAILURE
+        status["global_error"] = str(err)
+    status["global"] = {"code": int(code), "message": _NLOPT_MESSAGES.get(code, str(code))}
+    # local stage, more photons: the previous stage's values are not comparable
+    best["value"], best["unit"] = math.inf, None
+    local = nlopt.opt(nlopt.LN_BOBYQA, dim)
+    local.set_lower_bounds(np.zeros(dim))
+    local.set_upper_bounds(np.ones(dim))
+    local.set_min_objective(objective_for("local", 4 * settings.photons))
+    local.set_maxeval(int(settings.local_evaluations))
+    local.set_xtol_rel(settings.xtol_rel)
+    local.set_initial_step(np.full(dim, 0.05))
+    try:
+        x = local.optimize(np.clip(glob_x, 1e-6, 1 - 1e-6))
+        code = local.last_optimize_result()
+    except (nlopt.RoundoffLimited, RuntimeError) as err:
+        x, code = best["unit"] if best["unit"] is not None else glob_x, nlopt.FAILURE
+        status["local_error"] = str(err)
+    status["local"] = {"code": int(code), "message": _NLOPT_MESSAGES.get(code, str(code))}
+    if best["unit"] is not None and local.last_optimum_value() > best["value"]:
+        x = best["unit"]
+    values = _unit_to_values(family, x)
+    # verification with a fresh render
+    like, render = model.score(values, 16 * settings.photons, settings.seed + 1000)
+    phase = family.phase(values)
+    d = describe(phase)
+    success = code > 0 and math.isfinite(like.log_likelihood) and like.log_likelihood > -1e299
+    return FitResult(
+        family=family.name,
+        parameters={n: float(v) for n, v in zip(family.names, values)},
+        phase=phase.to_spec(), mean_cosine=d.mean_cosine, D_C=d.D_C, C2=d.C2,
+        log_likelihood=like.log_likelihood, chi2_per_pixel=like.chi2 / max(like.n_pixels, 1),
+        scale=like.scale, nfev=model.renders, success=bool(success), status=status,
+        seconds=time.perf_counter() - started, skipped=list(render.skipped))
