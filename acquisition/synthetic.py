@@ -74,7 +74,7 @@ from typing import Callable
 
 import numpy as np
 
-from acquisition.dng import write_cfa_dng
+from acquisition.dng import MIN_SIZE, write_cfa_dng
 from acquisition.sidecar import Sidecar
 from renderer.phase import describe
 from renderer.slab_scene import Medium, SlabScene
@@ -528,6 +528,24 @@ class SyntheticAcquisition:
     paths: dict[str, str] = field(default_factory=dict)
 
     @property
+    def render_relative_stderr(self) -> dict:
+        """Monte Carlo noise of the render itself (on top of the sensor's), per pixel.
+
+        Medians of ``stderr / radiance`` over the lit pixels (radiance > 0) and
+        over the brightest tenth of them; {} when the render has no stderr.
+        """
+        radiance, stderr = self.render.radiance, self.render.stderr
+        if stderr is None:
+            return {}
+        lit = radiance > 0.0
+        if not lit.any():
+            return {}
+        relative = stderr[lit] / radiance[lit]
+        bright = radiance[lit] >= np.percentile(radiance[lit], 90.0)
+        return {"median_lit_pixels": float(np.median(relative)),
+                "median_brightest_tenth": float(np.median(relative[bright]))}
+
+    @property
     def metadata(self) -> dict:
         """Everything but the arrays, JSON-serialisable: the truth file's contents."""
         render = self.render.to_dict()
@@ -560,6 +578,7 @@ class SyntheticAcquisition:
                                 for k in range(POSTERISE_LEVELS)],
             },
             "sidecar_has_entry_px": self.sidecar.camera.entry_px is not None,
+            "render_relative_stderr": self.render_relative_stderr,
             "render": render,
             "files": {k: Path(v).name for k, v in self.paths.items()},
         }
@@ -632,6 +651,14 @@ def write_synthetic_acquisition(
     sidecar = Sidecar.from_scene(scene, medium, wavelength_nm=wavelength_nm,
                                  include_entry_px=include_entry_px)
     response = channel_responses(sidecar.laser.wavelength_nm, sensor.camera_sensitivity)
+    if min(scene.image_shape) < MIN_SIZE:  # bad input fails before the render, not after
+        raise SensorError(f"`image_shape` {scene.image_shape} is below {MIN_SIZE} x {MIN_SIZE} "
+                          "pixels, the smallest DNG LibRaw reads")
+    if exposure_e_mm2_sr is not None:
+        exposure_e_mm2_sr = _check_exposure(exposure_e_mm2_sr)
+    if png_floor_electrons is not None and not (math.isfinite(png_floor_electrons)
+                                                and png_floor_electrons > 0.0):
+        raise SensorError(f"`png_floor_electrons` = {png_floor_electrons!r} must be finite and > 0")
     if render is None:
         render = render_slab(scene, medium, settings, backend=backend, progress=progress)
     _check_render(render, scene, medium)

@@ -298,6 +298,8 @@ def test_truth_file_holds_the_ground_truth(acquisition):
     assert truth["render"]["settings"]["photons"] == 100_000 and truth["render"]["settings"]["seed"] == 7
     assert "radiance" not in truth["render"] and truth["scene"]["entry_px"] == [26.0, 31.5]
     assert truth["phase_description"]["mean_cosine"] == pytest.approx(0.5)
+    noise = truth["render_relative_stderr"]
+    assert 0 < noise["median_brightest_tenth"] < noise["median_lit_pixels"] < 1
     assert truth["files"] == {"dng": "photo.dng", "sidecar": "photo.json", "png": "photo.png",
                               "truth": "photo.truth.json"}
 
