@@ -75,6 +75,7 @@ from typing import Callable
 import numpy as np
 
 from acquisition.dng import MIN_SIZE, write_cfa_dng
+from acquisition.posterise import PosteriseError, grey_of_levels, log_band_edges, posterise_levels
 from acquisition.sidecar import Sidecar
 from renderer.phase import describe
 from renderer.slab_scene import Medium, SlabScene
@@ -427,22 +428,16 @@ def posterise_log(signal_electrons: np.ndarray, floor_electrons: float,
     signal = np.asarray(signal_electrons, dtype=np.float64)
     if not np.all(np.isfinite(signal)):
         raise ValueError("`signal_electrons` must be finite")
-    levels = int(levels)
-    if levels < 2:
-        raise ValueError(f"`levels` = {levels} must be >= 2")
+    if int(levels) < 2:
+        raise ValueError(f"`levels` = {int(levels)} must be >= 2")
     top = float(signal.max())
-    floor = float(floor_electrons)
-    if not (math.isfinite(floor) and 0.0 < floor < top):
+    try:
+        edges = log_band_edges(floor_electrons, top, levels)
+    except PosteriseError:
         raise SensorError(f"cannot posterise: the floor ({floor_electrons!r} e-) must be > 0 and "
                           f"below the maximum signal ({top:.6g} e-); raise the exposure or lower "
-                          "the floor")
-    bands = levels - 1
-    edges = floor * (top / floor) ** (np.arange(levels) / bands)
-    edges[0], edges[-1] = floor, top
-    with np.errstate(divide="ignore", invalid="ignore"):
-        position = np.log(np.maximum(signal, floor * 1e-300) / floor) / math.log(top / floor)
-    level = np.where(signal < floor, 0, np.clip(1 + np.floor(bands * position), 1, bands))
-    grey = np.rint(255.0 * level / bands).astype(np.uint8)
+                          "the floor") from None
+    grey = grey_of_levels(posterise_levels(signal, edges), levels)
     return grey, edges
 
 

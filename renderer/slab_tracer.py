@@ -73,8 +73,11 @@ class TracerSettings:
     photons : int
         Photons traced (split into ``batches`` for the standard error).
     seed : int
-        Seed of the random streams; the same seed, settings and backend give
-        the same image.
+        Seed of the random streams. The same seed, settings and backend give
+        the same random walks; on numpy the image is bit-identical, on a
+        multi-threaded JIT backend the float32 image sums are formed in
+        thread-completion order, so two runs agree to float32 rounding
+        (~1e-8 relative), not bit for bit.
     batches : int
         Independent sub-images for the per-pixel standard error (>= 2).
     cutoff_tolerance : float

@@ -1,0 +1,118 @@
+"""Which family wins: fits across families, ranked by an information criterion.
+
+Each family is fitted (``fitting.optimise.fit_family``) and ranked by the
+Bayesian information criterion
+
+    BIC = -2 log L_max + k log n     (k parameters + 1 exposure scale, n pixels),
+
+whose difference approximates -2 log of the Bayes factor between two
+families [Schwarz1978]_ (``evidence`` below is -BIC / 2, an approximate log
+evidence). The data tell two families apart when their BIC differs by more
+than 10 ("very strong" on the Kass-Raftery scale [KassRaftery1995]_);
+families within 10 of the winner are reported as indistinguishable from it,
+which is how degenerate families (Fig. 1a: different phase functions, one
+appearance) show.
+
+The winner's shape class must agree with the contours': a winner with a
+forward vMF lobe predicts "apple", an HG-forward winner "teardrop"; a
+disagreement is reported, not hidden.
+
+.. [Schwarz1978] G. Schwarz, "Estimating the dimension of a model", Ann.
+   Statist. 6(2), 1978.
+.. [KassRaftery1995] R. E. Kass and A. E. Raftery, "Bayes factors", J. Amer.
+   Statist. Assoc. 90(430), 1995.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Callable
+
+from acquisition.measurement import Measurement
+from fitting.families import FAMILIES, family
+from fitting.optimise import FitResult, FitSettings, fit_family
+
+__all__ = ["FitReport", "fit_families", "DISTINGUISHABLE_BIC"]
+
+#: BIC difference above which the data tell two families apart.
+DISTINGUISHABLE_BIC = 10.0
+
+
+@dataclass
+class FitReport:
+    """Fits of several families to one measurement, ranked.
+
+    Attributes
+    ----------
+    best : dict
+        The winner: ``family``, ``phase``, ``mean_cosine``, ``D_C``, ``C2``,
+        ``parameters``.
+    families : list of dict
+        One entry per family: its :class:`FitResult` fields plus ``bic``,
+        ``evidence`` (-BIC/2) and ``delta_bic`` to the winner.
+    indistinguishable : list of str
+        Families within ``DISTINGUISHABLE_BIC`` of the winner.
+    shape_class : str or None
+        The contours' class, when given.
+    predicted_shape_class : str
+        What the winner predicts ("apple" for a forward vMF lobe).
+    shape_agrees : bool or None
+    timings : dict
+        Seconds per family and in total.
+    """
+
+    best: dict
+    families: list
+    indistinguishable: list
+    shape_class: str | None
+    predicted_shape_class: str
+    shape_agrees: bool | None
+    timings: dict = field(default_factory=dict)
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self))
+
+    @classmethod
+    def from_json(cls, text: str) -> "FitReport":
+        return cls(**json.loads(text))
+
+
+def fit_families(measurement: Measurement, names: list[str] | None = None, fit_medium: bool = False,
+                 settings: FitSettings | None = None, shape_class: str | None = None,
+                 progress: Callable[[dict], None] | None = None) -> FitReport:
+    """Fit each family in ``names`` (default: all) and rank them by BIC."""
+    names = list(names or FAMILIES)
+    started = time.perf_counter()
+    n_pixels = int(measurement.valid.sum())
+    entries, results = [], {}
+    for name in names:
+        fam = family(name, fit_medium=fit_medium)
+
+        def stage_progress(info, name=name):
+            if progress is not None:
+                progress({"family": name, **info})
+
+        result: FitResult = fit_family(measurement, fam, settings, progress=stage_progress)
+        k = fam.dimension + 1
+        bic = -2.0 * result.log_likelihood + k * math.log(max(n_pixels, 2))
+        entry = asdict(result)
+        entry.update(bic=bic, evidence=-0.5 * bic, has_vmf_forward_lobe=fam.has_vmf_forward_lobe)
+        entries.append(entry)
+        results[name] = result
+    entries.sort(key=lambda e: e["bic"])
+    for e in entries:
+        e["delta_bic"] = e["bic"] - entries[0]["bic"]
+    winner = entries[0]
+    predicted = "apple" if winner["has_vmf_forward_lobe"] else "teardrop"
+    agrees = None if shape_class in (None, "unknown") else (shape_class == predicted)
+    return FitReport(
+        best={k: winner[k] for k in ("family", "phase", "mean_cosine", "D_C", "C2", "parameters")},
+        families=entries,
+        indistinguishable=[e["family"] for e in entries[1:] if e["delta_bic"] < DISTINGUISHABLE_BIC],
+        shape_class=shape_class, predicted_shape_class=predicted, shape_agrees=agrees,
+        timings={"total_seconds": time.perf_counter() - started,
+                 **{e["family"]: e["seconds"] for e in entries}},
+    )
