@@ -101,8 +101,8 @@ def measure_contours(measurement: Measurement, levels: int = 8,
     Raises
     ------
     AcquisitionError
-        When more than half of the reliable-looking contours are cut by the
-        image border (the glow does not fit in the field of view).
+        When a contour of the upper half of the levels reaches the image
+        border (the glow's core does not fit in the field of view).
     """
     reg = measurement.registration
     pitch = measurement.pixel_pitch_mm
@@ -122,10 +122,14 @@ def measure_contours(measurement: Measurement, levels: int = 8,
         contours = extract_contours(np.exp(band), edges, reg, pitch, smoothing_px=0.7)
     cut = [c for c in contours if c.touches_border]
     warnings = []
-    if contours and len(cut) > len(contours) / 2:
+    # the glow's core must be in the frame: the contours of the upper half of
+    # the levels may not reach the border (faint outer ones may)
+    upper = [c for c in contours if c.edge_index >= (len(edges) - 1) // 2]
+    if not contours or any(c.touches_border for c in upper):
+        reached = sum(c.touches_border for c in upper)
         raise AcquisitionError(
-            f"the glow is cut by the image border: {len(cut)} of {len(contours)} contours reach it; "
-            "photograph a larger field of view or centre the laser spot")
+            f"the glow is cut by the image border: {reached} of the {len(upper)} brighter contours "
+            "reach it" if contours else "no contour found: is there a glow?")
     if cut:
         warnings.append(f"{len(cut)} faint contour(s) reach the image border and are not used for shape")
     shape = classify_contours(contours)

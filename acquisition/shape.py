@@ -17,10 +17,12 @@ iso-brightness contours; phase functions with a forward vMF lobe can give an
 * ``forward_ratio``: how far the contour reaches ahead of the entry point
   over how far it reaches behind it.
 
-The class is "apple" when ``dimple_depth`` exceeds ``DIMPLE_THRESHOLD``; the
+A contour is "apple" when ``dimple_depth`` exceeds ``DIMPLE_THRESHOLD``; the
 confidence is a logistic function of the margin in units of
-``DIMPLE_SCALE``. A measurement's class uses its most dimpled contour among
-those not cut by the border. Both constants were calibrated on synthetic
+``DIMPLE_SCALE``. A measurement is an apple when at least two of its
+reliable contours (not cut by the border, well above the noise) are: its
+score is the second-largest dimple depth, so one contour bent by noise
+cannot make an apple. Both constants were calibrated on synthetic
 renders of known families (``acquisition/shape_calibration.py``; the
 measured accuracy is in ``acquisition/data/shape_calibration.json`` and the
 README).
@@ -38,7 +40,7 @@ import numpy as np
 
 from acquisition.contours import Contour
 
-__all__ = ["ContourShape", "ShapeClass", "describe_contour", "classify_contours",
+__all__ = ["ContourShape", "ShapeClass", "describe_contour", "classify_contours", "measurement_score",
            "DIMPLE_THRESHOLD", "DIMPLE_SCALE"]
 
 _CALIBRATION = Path(__file__).with_name("data") / "shape_calibration.json"
@@ -48,7 +50,7 @@ def _load_rule() -> tuple[float, float]:
     if _CALIBRATION.exists():
         rule = json.loads(_CALIBRATION.read_text())["rule"]
         return float(rule["dimple_threshold"]), float(rule["dimple_scale"])
-    return 0.02, 0.01  # before the first calibration run
+    return 0.03, 0.01  # before the first calibration run
 
 
 #: Dimple depth (relative to the contour's equivalent diameter) above which a contour is an apple.
@@ -147,11 +149,21 @@ def describe_contour(contour: Contour) -> ContourShape:
     )
 
 
+def measurement_score(shapes: list[ContourShape]) -> float:
+    """The second-largest dimple depth of ``shapes`` (the largest when there is one)."""
+    depths = sorted((s.dimple_depth for s in shapes), reverse=True)
+    return depths[1] if len(depths) > 1 else (depths[0] if depths else float("nan"))
+
+
 def classify_contours(contours: list[Contour]) -> ShapeClass:
-    """The measurement's class from its most dimpled reliable contour (``Contour.reliable``)."""
+    """The measurement's class from its reliable contours (module docstring)."""
     shapes = [describe_contour(c) for c in contours]
     usable = [s for s, c in zip(shapes, contours) if c.reliable]
     if not usable:
         return ShapeClass("unknown", 0.5, None, shapes)
-    decisive = max(usable, key=lambda s: s.dimple_depth)
-    return ShapeClass(decisive.shape_class, decisive.confidence, decisive.edge_index, shapes)
+    score = measurement_score(usable)
+    ranked = sorted(usable, key=lambda s: s.dimple_depth, reverse=True)
+    decisive = ranked[1] if len(ranked) > 1 else ranked[0]
+    margin = (score - DIMPLE_THRESHOLD) / DIMPLE_SCALE
+    return ShapeClass("apple" if margin > 0 else "teardrop", _logistic(abs(margin)),
+                      decisive.edge_index, shapes)

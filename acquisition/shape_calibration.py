@@ -4,10 +4,13 @@ Renders the laser-slab measurement (``renderer.slab_tracer``) for phase
 functions of known family in soap-like and wax-like media, extracts the
 contours exactly as ``slabfit contours`` does, and
 
-* chooses ``dimple_threshold`` (the apple rule of ``acquisition.shape``) as
-  the midpoint between the largest dimple of an HG-forward truth and the
+* chooses ``dimple_threshold`` (the apple rule of ``acquisition.shape``,
+  applied to each measurement's score ``acquisition.shape.measurement_score``)
+  as the midpoint between the largest score of an HG-forward truth and the
   smallest of a vMF-forward truth when they separate, else the threshold of
-  best balanced accuracy; ``dimple_scale`` is a quarter of the gap (or 0.01);
+  best balanced accuracy among scores of at least 0.01 (a dimple of 1 % of
+  the diameter is the least a person can see); ``dimple_scale`` is a quarter
+  of the gap (or 0.01);
 * records the registration errors (entry point, direction) against the
   true geometry.
 
@@ -30,7 +33,7 @@ import numpy as np
 from acquisition.contours import extract_contours
 from acquisition.contour_report import contour_levels
 from acquisition.registration import Registration, register
-from acquisition.shape import describe_contour
+from acquisition.shape import describe_contour, measurement_score
 from renderer.phase import parse_phase
 from renderer.slab_scene import Medium, SlabScene
 from renderer.slab_tracer import TracerSettings, render_slab
@@ -50,8 +53,8 @@ def measure(radiance, stderr, scene: SlabScene, registration: Registration):
     peak = float(ndimage.gaussian_filter(radiance, 1.0).max())
     contours = extract_contours(radiance, contour_levels(peak), registration, scene.pixel_pitch_mm,
                                 smoothing_px=1.5, variance=stderr**2)
-    shapes = [describe_contour(c) for c, ok in zip(contours, [c.reliable for c in contours]) if ok]
-    return max((s.dimple_depth for s in shapes), default=float("nan")), contours
+    shapes = [describe_contour(c) for c in contours if c.reliable]
+    return measurement_score(shapes), contours
 
 
 def run(photons: int, shape: tuple[int, int], seed: int = 1) -> dict:
@@ -91,7 +94,8 @@ def choose_rule(cases: list[dict]) -> dict:
         threshold = 0.5 * (tear.max() + apple.min())
         scale = max(0.25 * (apple.min() - tear.max()), 1e-3)
     else:
-        candidates = np.unique(np.concatenate([tear, apple]))
+        candidates = np.unique(np.concatenate([tear, apple, [0.01]]))
+        candidates = candidates[candidates >= 0.01]
         scores = [0.5 * (np.mean(tear <= t) + np.mean(apple > t)) for t in candidates]
         threshold = float(candidates[int(np.argmax(scores))])
         scale = 0.01

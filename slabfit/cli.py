@@ -18,13 +18,17 @@ from acquisition.sidecar import SidecarError
 from acquisition.synthetic import SensorError
 from renderer.phase import PhaseSpecError, ParameterRangeError
 from renderer.slab_scene import SceneError
+from acquisition.measurement import AcquisitionError
+from acquisition.posterise import PosteriseError
+from fitting.families import FamilyError
 
 __all__ = ["main", "INPUT_ERRORS"]
 
 
 #: Exceptions that mean "the user gave bad input" (exit status 2).
 INPUT_ERRORS: tuple[type[BaseException], ...] = (PhaseSpecError, ParameterRangeError, SidecarError,
-                                                 SceneError, SensorError)
+                                                 SceneError, SensorError, AcquisitionError,
+                                                 FamilyError, PosteriseError)
 
 EPILOG = """examples:
   slabfit phase describe 0.9*vmf:25+0.1*hg:-0.3 --json
@@ -32,6 +36,8 @@ EPILOG = """examples:
   slabfit phase export vmf:25 -o vmf25.csv
   slabfit render --phase hg:0.5 --sigma-s-per-mm 0.99 --sigma-a-per-mm 0.01 --shape 128 128 -o glow.exr
   slabfit synth --phase vmf:10 --sigma-s-per-mm 1.96 --sigma-a-per-mm 0.04 --sidecar photo.json -o wax.dng
+  slabfit contours samples/soap_hg.dng --json contours.json --png contours.png
+  slabfit fit samples/soap_hg.dng --family hg,vmf --json fit.json
 """
 
 
@@ -180,6 +186,10 @@ def build_parser() -> argparse.ArgumentParser:
     _phase_parser(sub)
     _render_parser(sub)
     _synth_parser(sub)
+    from slabfit import contours_command, fit_command
+
+    contours_command.add_parser(sub)
+    fit_command.add_parser(sub)
     return parser
 
 
@@ -261,7 +271,20 @@ def _run_synth(args) -> int:
     return 0
 
 
-_COMMANDS = {"phase": _run_phase, "render": _run_render, "synth": _run_synth}
+def _run_contours(args) -> int:
+    from slabfit import contours_command
+
+    return contours_command.run(args)
+
+
+def _run_fit(args) -> int:
+    from slabfit import fit_command
+
+    return fit_command.run(args)
+
+
+_COMMANDS = {"phase": _run_phase, "render": _run_render, "synth": _run_synth,
+             "contours": _run_contours, "fit": _run_fit}
 
 
 def main(argv: list[str] | None = None) -> int:

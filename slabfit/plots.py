@@ -62,3 +62,47 @@ def plot_polar(phases: Sequence[PhaseFunction], path, scale: str = "log",
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
+
+
+def plot_contours(measurement, report, path, title: str | None = None) -> Path:
+    """The measurement (log tone-mapped) with its contours, entry point and travel direction.
+
+    Parameters
+    ----------
+    measurement : acquisition.measurement.Measurement
+    report : acquisition.contour_report.ContourReport
+    path : path-like
+        Output image.
+    """
+    if measurement.kind == "raw":
+        image = np.where(measurement.valid, measurement.signal, np.nan)
+        positive = image[np.isfinite(image) & (image > 0)]
+        floor = np.percentile(positive, 1) if positive.size else 1.0
+        shown = np.log10(np.maximum(np.nan_to_num(image, nan=np.nanmax(image)), floor))
+        label = "log10 signal (saturated shown white)"
+    else:
+        shown = measurement.band.astype(float)
+        label = "band"
+    fig, ax = plt.subplots(figsize=(6.4, 5.6))
+    im = ax.imshow(shown, cmap="gray", origin="upper")
+    fig.colorbar(im, ax=ax, label=label, shrink=0.8)
+    colours = plt.cm.plasma(np.linspace(0.1, 0.9, max(len(report.contours), 1)))
+    for contour, colour in zip(report.contours, colours):
+        style = "-" if contour.reliable else ":"
+        ax.plot(*np.vstack([contour.points_px, contour.points_px[:1]]).T, style, color=colour, lw=1.0)
+    reg = measurement.registration
+    ex, ey = reg.entry_px
+    tx, ty = reg.travel_direction_px
+    length = 0.15 * min(shown.shape)
+    ax.plot([ex], [ey], "c+", ms=12, mew=1.5)
+    ax.annotate("", xy=(ex + length * tx, ey + length * ty), xytext=(ex, ey),
+                arrowprops={"arrowstyle": "->", "color": "c", "lw": 1.5})
+    ax.set_title(title or f"{report.shape_class} (confidence {report.confidence:.2f}); "
+                 "dotted: not used for shape", fontsize=9)
+    ax.set_xlabel("x (grid px)")
+    ax.set_ylabel("y (grid px)")
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
