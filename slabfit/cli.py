@@ -41,8 +41,7 @@ EPILOG = """examples:
 """
 
 
-class InputError(ValueError):
-    """Bad command-line input found by the CLI itself."""
+from slabfit.errors import InputError  # noqa: E402  (re-exported for the commands)
 
 
 def _log_path() -> Path:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from slabfit.errors import InputError
+
 import argparse
 import json
 from pathlib import Path
@@ -27,7 +29,7 @@ def run(args) -> int:
     from acquisition.load import load_measurement
 
     if args.levels < 2:
-        raise ValueError(f"--levels {args.levels}: must be at least 2")
+        raise InputError(f"--levels {args.levels}: must be at least 2")
     measurement = load_measurement(args.photo, dark_frame=args.dark_frame)
     report = measure_contours(measurement, levels=args.levels)
     if args.json:

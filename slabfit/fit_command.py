@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from slabfit.errors import InputError
+
 import argparse
 import sys
 from pathlib import Path
@@ -40,10 +42,10 @@ def run(args) -> int:
     for name in names:
         family(name)  # validates the name (FamilyError lists the valid ones)
     if args.photons < 1000 or args.evaluations < 4:
-        raise ValueError("--photons must be >= 1000 and --evaluations >= 4")
+        raise InputError("--photons must be >= 1000 and --evaluations >= 4")
     measurement = load_measurement(args.photo)
     if measurement.sidecar.medium_coefficients is None and not args.fit_medium:
-        raise ValueError(f"{Path(args.photo).with_suffix('.json').name} gives no `medium`: "
+        raise InputError(f"{Path(args.photo).with_suffix('.json').name} gives no `medium`: "
                          "add --fit-medium to fit sigma_s and sigma_a")
     try:
         shape = measure_contours(measurement).shape_class
