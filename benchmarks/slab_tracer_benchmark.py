@@ -1,0 +1,527 @@
+"""Run time against error: the slab tracer and Mitsuba's ``volpath``.
+
+Three measurements, written to ``benchmarks/results/slab_tracer.md`` (with
+the raw numbers in ``slab_tracer.json``) and ``slab_tracer.png``:
+
+1. **Index-matched slab** (the scene of ``tests/test_tracer_vs_mitsuba.py``:
+   sigma_s 1, sigma_a 0.05 per mm, HG g = 0.5, ior 1, 40 mm, 45 degrees,
+   Gaussian beam of 1/e^2 radius 1 mm, 32 x 32 pixels of 0.5 mm). The RMS
+   relative error of the image against a high-photon tracer reference, over
+   the glow (reference pixels above 1 % of its maximum), as a function of
+   wall-clock seconds: for the tracer with photon budgets doubling, and for
+   volpath (``renderer.mitsuba_slab``, the same Gaussian beam) with samples
+   per pixel doubling. Medians of ``--repeats`` runs with different seeds,
+   and the ratio of their times at equal error.
+2. **Tracer throughput**: scattering events per second at each budget.
+3. **The product's default scene** (``SlabScene()``: 256 x 256 pixels of
+   0.1 mm, ior 1.5, 40 mm, 0.1 mm beam at 45 degrees) with soap (sigma_s
+   0.99, sigma_a 0.01 per mm, HG g = 0.5): the time for the tracer to reach a
+   2 % RMS relative error in the glow.
+
+The error against a reference includes the reference's own noise; it is
+removed in quadrature (``sqrt(e^2 - e_ref^2)``, with e_ref the RMS of the
+reference's relative standard error over the glow, from its 16 batches), and
+both are reported. Seconds are the renderers' own timers
+(``SlabRender.seconds``, ``VolpathRender.seconds``: the trace or the
+``mi.render`` calls, without scene set-up), after one warm-up render of each
+so that neither pays for kernel compilation. The machine is shared: other
+work may run at the same time, so single timings are noisy; medians of
+repeats are quoted.
+
+Usage::
+
+    .venv/bin/python benchmarks/slab_tracer_benchmark.py [--quick] [--repeats N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import hashlib
+import json
+import math
+import os
+import platform
+import subprocess
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from renderer.backend import select_backend  # noqa: E402
+from renderer.mitsuba_slab import VolpathSettings, render_volpath  # noqa: E402
+from renderer.slab_scene import Medium, SlabScene  # noqa: E402
+from renderer.slab_tracer import TracerSettings, render_slab  # noqa: E402
+
+#: Glow: reference pixels above this fraction of the reference maximum.
+GLOW_FRACTION = 0.01
+#: Target error for the default scene.
+TARGET_ERROR = 0.02
+
+INDEX_MATCHED_SCENE = SlabScene(thickness_mm=40.0, ior=1.0, incidence_deg=45.0, beam_radius_mm=1.0,
+                                pixel_pitch_mm=0.5, image_shape=(32, 32))
+INDEX_MATCHED_MEDIUM = Medium(1.0, 0.05, "hg:0.5")
+SOAP_SCENE = SlabScene()
+SOAP_MEDIUM = Medium(0.99, 0.01, "hg:0.5")
+
+#: Budgets of each mode. Soap costs ~290 scattering events per photon and its
+#: 2 % error ~1.3 million photons; its reference has 2 (quick) or 8 (full)
+#: million. Quick mode takes about 9 minutes on 2 cores, full about 25.
+PLANS = {
+    "quick": {"tracer_photons": [2**k for k in range(10, 20)],
+              "volpath_spp": [2**k for k in range(4, 13)],
+              "reference_photons": 2**23,
+              "soap_photons": [2**k for k in range(15, 22)],
+              "soap_reference_photons": 2**21},
+    "full": {"tracer_photons": [2**k for k in range(10, 22)],
+             "volpath_spp": [2**k for k in range(4, 15)],
+             "reference_photons": 2**25,
+             "soap_photons": [2**k for k in range(15, 22)],
+             "soap_reference_photons": 2**23},
+}
+
+
+# --------------------------------------------------------------------------
+# errors
+# --------------------------------------------------------------------------
+
+
+def glow_mask(reference: np.ndarray, fraction: float = GLOW_FRACTION) -> np.ndarray:
+    """Pixels of ``reference`` above ``fraction`` of its maximum."""
+    return reference > fraction * reference.max()
+
+
+def rms_relative_error(image: np.ndarray, reference: np.ndarray, reference_stderr: np.ndarray,
+                       mask: np.ndarray) -> dict:
+    """RMS relative error of ``image`` over ``mask``, with the reference's own noise removed.
+
+    Returns
+    -------
+    dict
+        ``raw``: sqrt(mean(((image - ref) / ref)^2)); ``reference``: the RMS of
+        ref_stderr / ref (what the reference's noise adds in quadrature);
+        ``corrected``: sqrt(max(raw^2 - reference^2, 0)).
+    """
+    ref = reference[mask]
+    raw = float(np.sqrt(np.mean(((image[mask] - ref) / ref) ** 2)))
+    floor = float(np.sqrt(np.mean((reference_stderr[mask] / ref) ** 2)))
+    return {"raw": raw, "reference": floor, "corrected": math.sqrt(max(raw * raw - floor * floor, 0.0))}
+
+
+def power_law_fit(budgets, errors) -> tuple[float, float]:
+    """Least-squares (a, b) of log(error) = a + b log(budget) (a check of b = -1/2)."""
+    b, a = np.polyfit(np.log(budgets), np.log(errors), 1)
+    return float(a), float(b)
+
+
+@dataclass(frozen=True)
+class CostModel:
+    """error = k / sqrt(budget) and seconds = t0 + c budget, fitted to one method's runs.
+
+    Attributes
+    ----------
+    k : float
+        Error of a unit budget, fitted on the medians of the larger budgets
+        (geometric mean of error * sqrt(budget)).
+    t0_s, c_s : float
+        Fixed seconds per render and seconds per unit budget (least squares
+        over all runs, t0 >= 0).
+    slope : float
+        Free log-log slope of error against budget on the same medians.
+    budgets : list of int
+        The budgets the error fit used.
+    """
+
+    k: float
+    t0_s: float
+    c_s: float
+    slope: float
+    budgets: list
+
+    def budget_at(self, error: float) -> float:
+        return (self.k / error) ** 2
+
+    def seconds_at(self, error: float) -> float:
+        return self.t0_s + self.c_s * self.budget_at(error)
+
+
+def fit_cost_model(runs: list[dict], rows: list[dict], key: str, max_error: float = 0.5) -> CostModel:
+    """The :class:`CostModel` of one method.
+
+    The error law is fitted to the upper half of the budgets whose median
+    error is below ``max_error`` (above it volpath's error is dominated by
+    pixels no camera path has connected to the beam yet); the two largest
+    budgets when fewer than two qualify.
+    """
+    usable = [r for r in rows if 0.0 < r["error"] < max_error]
+    usable = usable[len(usable) // 2:] if len(usable) >= 4 else usable
+    if len(usable) < 2:
+        usable = [r for r in rows if r["error"] > 0.0][-2:]
+    budgets = np.array([r[key] for r in usable], dtype=float)
+    errors = np.array([r["error"] for r in usable])
+    k = float(np.exp(np.mean(np.log(errors * np.sqrt(budgets)))))
+    slope = power_law_fit(budgets, errors)[1]
+    n = np.array([r[key] for r in runs], dtype=float)
+    t = np.array([r["seconds"] for r in runs])
+    c, t0 = np.polyfit(n, t, 1)
+    if t0 < 0.0:
+        t0, c = 0.0, float(np.sum(n * t) / np.sum(n * n))
+    return CostModel(k=k, t0_s=float(t0), c_s=float(c), slope=float(slope),
+                     budgets=[int(b) for b in budgets])
+
+
+def interpolated_seconds(rows: list[dict], error: float) -> float | None:
+    """Seconds at ``error`` by log-log interpolation between measured medians (None outside)."""
+    for a, b in zip(rows, rows[1:]):
+        lo, hi = sorted((a["error"], b["error"]))
+        if lo <= error <= hi and a["error"] != b["error"]:
+            f = (math.log(error) - math.log(a["error"])) / (math.log(b["error"]) - math.log(a["error"]))
+            return float(math.exp(math.log(a["seconds"]) + f * (math.log(b["seconds"]) - math.log(a["seconds"]))))
+    return None
+
+
+# --------------------------------------------------------------------------
+# series
+# --------------------------------------------------------------------------
+
+
+def _median_rows(runs: list[dict], key: str) -> list[dict]:
+    rows = []
+    for budget in sorted({r[key] for r in runs}):
+        group = [r for r in runs if r[key] == budget]
+        row = {key: budget, "repeats": len(group)}
+        for field in ("seconds", "error", "error_raw", "events_per_second"):
+            values = [r[field] for r in group if field in r]
+            if values:
+                row[field] = float(np.median(values))
+        rows.append(row)
+    return rows
+
+
+def tracer_series(scene, medium, budgets, repeats, reference, log) -> list[dict]:
+    """RMS error and seconds of the tracer at each photon budget, ``repeats`` seeds each."""
+    mask = glow_mask(reference.radiance)
+    runs = []
+    for photons in budgets:
+        for repeat in range(repeats):
+            result = render_slab(scene, medium, TracerSettings(photons=photons, seed=1000 + repeat))
+            error = rms_relative_error(result.radiance, reference.radiance, reference.stderr, mask)
+            runs.append({"photons": photons, "seed": 1000 + repeat, "seconds": result.seconds,
+                         "error": error["corrected"], "error_raw": error["raw"],
+                         "events": result.events, "events_per_second": result.events_per_second})
+            log(f"tracer  {photons:>9} photons  {result.seconds:8.3f} s  error {error['corrected']:.4f}"
+                f"  {result.events_per_second / 1e6:.2f} M events/s")
+    return runs
+
+
+def volpath_series(scene, medium, budgets, repeats, reference, log) -> list[dict]:
+    """RMS error and seconds of volpath at each spp, ``repeats`` seeds each."""
+    mask = glow_mask(reference.radiance)
+    runs = []
+    for spp in budgets:
+        for repeat in range(repeats):
+            result = render_volpath(scene, medium, VolpathSettings(spp=spp, batches=2, seed=1000 + repeat))
+            error = rms_relative_error(result.radiance, reference.radiance, reference.stderr, mask)
+            runs.append({"spp": spp, "seed": 1000 + repeat, "seconds": result.seconds,
+                         "error": error["corrected"], "error_raw": error["raw"]})
+            log(f"volpath {spp:>9} spp      {result.seconds:8.3f} s  error {error['corrected']:.4f}")
+    return runs
+
+
+#: Error levels of the equal-error table.
+ERROR_LEVELS = (0.50, 0.30, 0.20, 0.10, 0.05, 0.02)
+
+
+def equal_error_table(tracer_rows, volpath_rows, tracer_model: CostModel,
+                      volpath_model: CostModel) -> list[dict]:
+    """Seconds of each method at common errors, and the ratio tracer / volpath.
+
+    ``*_measured_s``: interpolated between that method's measured medians (None
+    when the error is outside its measured range); ``*_model_s``: from its
+    :class:`CostModel` (an extrapolation where the measured value is None).
+    """
+    table = []
+    for error in ERROR_LEVELS:
+        row = {"error": error}
+        for name, rows, model in (("tracer", tracer_rows, tracer_model),
+                                  ("volpath", volpath_rows, volpath_model)):
+            row[f"{name}_measured_s"] = interpolated_seconds(rows, error)
+            row[f"{name}_model_s"] = model.seconds_at(error)
+        row["ratio_model"] = row["tracer_model_s"] / row["volpath_model_s"]
+        both = row["tracer_measured_s"] is not None and row["volpath_measured_s"] is not None
+        row["ratio_measured"] = row["tracer_measured_s"] / row["volpath_measured_s"] if both else None
+        table.append(row)
+    return table
+
+
+def soap_time_to_target(scene, medium, budgets, reference, log) -> dict:
+    """Photons and seconds for the default scene to reach ``TARGET_ERROR`` (one seed per budget)."""
+    mask = glow_mask(reference.radiance)
+    runs = []
+    for photons in budgets:
+        result = render_slab(scene, medium, TracerSettings(photons=photons, seed=2000 + photons % 997))
+        error = rms_relative_error(result.radiance, reference.radiance, reference.stderr, mask)
+        own = float(np.sqrt(np.mean((result.stderr[mask] / reference.radiance[mask]) ** 2)))
+        runs.append({"photons": photons, "seconds": result.seconds, "error": error["corrected"],
+                     "error_raw": error["raw"], "error_own_stderr": own,
+                     "events_per_second": result.events_per_second})
+        log(f"soap    {photons:>9} photons  {result.seconds:8.3f} s  error {error['corrected']:.4f}"
+            f" (own stderr {own:.4f})  {result.events_per_second / 1e6:.2f} M events/s")
+    model = fit_cost_model(runs, runs, "photons")
+    return {"runs": runs, "model": asdict(model),
+            "seconds_to_target_model": model.seconds_at(TARGET_ERROR),
+            "photons_to_target_model": model.budget_at(TARGET_ERROR),
+            "seconds_to_target_measured": interpolated_seconds(runs, TARGET_ERROR),
+            "glow_pixels": int(mask.sum()),
+            "reference_photons": reference.photons,
+            "reference_seconds": reference.seconds,
+            "reference_error": float(np.sqrt(np.mean((reference.stderr[mask] / reference.radiance[mask]) ** 2)))}
+
+
+# --------------------------------------------------------------------------
+# output
+# --------------------------------------------------------------------------
+
+
+def _git(*args) -> str:
+    try:
+        return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True,
+                              check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def provenance(mode: str, repeats: int) -> dict:
+    tracer_file = ROOT / "renderer" / "slab_tracer.py"
+    import drjit
+    import mitsuba
+
+    return {
+        "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "mode": mode,
+        "repeats": repeats,
+        "commit": _git("rev-parse", "--short", "HEAD"),
+        "slab_tracer_commit": _git("log", "-1", "--format=%h", "--", "renderer/slab_tracer.py"),
+        "slab_tracer_modified": bool(_git("status", "--porcelain", "--", "renderer/slab_tracer.py")),
+        "slab_tracer_sha256": hashlib.sha256(tracer_file.read_bytes()).hexdigest()[:16],
+        "tracer_defaults": {k: getattr(TracerSettings(), k) for k in TracerSettings.__dataclass_fields__},
+        "backend": select_backend().name,
+        "cpu": platform.processor() or platform.machine(),
+        "cores": os.cpu_count(),
+        "python": platform.python_version(),
+        "mitsuba": mitsuba.__version__,
+        "drjit": drjit.__version__,
+    }
+
+
+def _fmt_s(seconds: float) -> str:
+    return f"{seconds:.3g}"
+
+
+def write_markdown(path: Path, data: dict) -> None:
+    p = data["provenance"]
+    lines = [
+        "# Slab tracer: run time against error",
+        "",
+        f"Written by `benchmarks/slab_tracer_benchmark.py` ({p['mode']} mode, {p['repeats']} repeats, "
+        f"medians quoted) on {p['date']}: commit `{p['commit']}`, `renderer/slab_tracer.py` at "
+        f"`{p['slab_tracer_commit']}`{' (modified in the working tree)' if p['slab_tracer_modified'] else ''}"
+        f" (sha256 `{p['slab_tracer_sha256']}`), tracer defaults `estimator={p['tracer_defaults'].get('estimator', 'n/a')}`; "
+        f"backend `{p['backend']}`, {p['cores']} cores ({p['cpu']}), Mitsuba {p['mitsuba']}, Dr.Jit {p['drjit']}.",
+        "",
+        "**The machine is shared and noisy**: other jobs ran during the measurement, so single timings can be",
+        "off by a factor of two; the medians of repeats and the ratios measured in this one run are what to quote.",
+        "Seconds are the renderers' own timers (trace or `mi.render` calls, after a warm-up render of each; no",
+        "kernel compilation, no scene set-up). Errors are RMS relative errors over the glow (reference pixels above",
+        f"{GLOW_FRACTION:.0%} of the reference maximum) against a high-photon tracer reference, with the",
+        "reference's own noise removed in quadrature.",
+        "",
+    ]
+    im = data["index_matched"]
+    lines += [
+        "## Index-matched slab: tracer and volpath",
+        "",
+        f"Scene: sigma_s 1, sigma_a 0.05 per mm, `hg:0.5`, ior 1, 40 mm, 45 degrees, Gaussian beam w = 1 mm, "
+        f"32 x 32 pixels of 0.5 mm; glow = {im['glow_pixels']} pixels. Reference: "
+        f"{im['reference_photons']:,} tracer photons ({_fmt_s(im['reference_seconds'])} s), its own RMS relative "
+        f"error over the glow {im['reference_error']:.4f}. volpath renders the same Gaussian beam (a textured "
+        "`spot`, `renderer/mitsuba_slab.py`), so the whole glow is compared.",
+        "",
+        "| method | budget | seconds (median) | RMS rel. error (median) | raw error | M events/s |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
+    for r in im["tracer_rows"]:
+        lines.append(f"| tracer | {r['photons']:,} photons | {_fmt_s(r['seconds'])} | {r['error']:.4f} | "
+                     f"{r['error_raw']:.4f} | {r['events_per_second'] / 1e6:.2f} |")
+    for r in im["volpath_rows"]:
+        lines.append(f"| volpath | {r['spp']:,} spp | {_fmt_s(r['seconds'])} | {r['error']:.4f} | "
+                     f"{r['error_raw']:.4f} | |")
+    tm, vm = im["tracer_model"], im["volpath_model"]
+    lines += [
+        "",
+        f"Cost models (fitted to these runs): tracer error = {tm['k']:.3g} / sqrt(photons) (free slope "
+        f"{tm['slope']:.2f} over {tm['budgets'][0]:,} to {tm['budgets'][-1]:,} photons), seconds = "
+        f"{tm['t0_s']:.3g} + {tm['c_s'] * 1e6:.3g} per million photons; volpath error = {vm['k']:.3g} / sqrt(spp) "
+        f"(free slope {vm['slope']:.2f} over {vm['budgets'][0]:,} to {vm['budgets'][-1]:,} spp), seconds = "
+        f"{vm['t0_s']:.3g} + {vm['c_s'] * 1e3:.3g} per thousand spp. A slope of -0.50 is the 1/sqrt(N) law.",
+        "",
+        "### At equal error",
+        "",
+        "*measured*: interpolated between the medians above (blank outside a method's measured range);",
+        "*model*: from the cost models (extrapolated where *measured* is blank).",
+        "",
+        "| RMS rel. error | tracer s (measured) | volpath s (measured) | tracer / volpath (measured) | tracer s (model) | volpath s (model) | tracer / volpath (model) |",
+        "|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+
+    def cell(value, fmt=_fmt_s):
+        return "" if value is None else fmt(value)
+
+    for r in im["equal_error"]:
+        lines.append(f"| {r['error']:.2f} | {cell(r['tracer_measured_s'])} | {cell(r['volpath_measured_s'])} | "
+                     f"{cell(r['ratio_measured'], lambda v: f'{v:.2g}')} | {_fmt_s(r['tracer_model_s'])} | "
+                     f"{_fmt_s(r['volpath_model_s'])} | {r['ratio_model']:.2g} |")
+    soap = data["soap"]
+    lines += [
+        "",
+        "## Default scene with soap: time to 2 % RMS error",
+        "",
+        f"`SlabScene()` (256 x 256 pixels of 0.1 mm, ior 1.5, 40 mm, beam 0.1 mm at 45 degrees) with sigma_s 0.99, "
+        f"sigma_a 0.01 per mm, `hg:0.5`. Glow = {soap['glow_pixels']} pixels; reference "
+        f"{soap['reference_photons']:,} photons (own error {soap['reference_error']:.4f}). One seed per budget.",
+        "",
+        "| photons | seconds | RMS rel. error | raw error | error from own stderr | M events/s |",
+        "|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in soap["runs"]:
+        lines.append(f"| {r['photons']:,} | {_fmt_s(r['seconds'])} | {r['error']:.4f} | {r['error_raw']:.4f} | "
+                     f"{r['error_own_stderr']:.4f} | {r['events_per_second'] / 1e6:.2f} |")
+    sm = soap["model"]
+    measured = soap["seconds_to_target_measured"]
+    lines += [
+        "",
+        f"**2 % RMS error in the glow: {_fmt_s(soap['seconds_to_target_model'])} s, "
+        f"{soap['photons_to_target_model']:,.0f} photons** (cost model: error = {sm['k']:.3g} / sqrt(photons), "
+        f"free slope {sm['slope']:.2f}; seconds = {sm['t0_s']:.3g} + {sm['c_s'] * 1e6:.3g} per million photons)"
+        + (f"; interpolated between the runs: {_fmt_s(measured)} s." if measured is not None
+           else "; no run reached 2 %, so this is an extrapolation."),
+        "",
+    ]
+    path.write_text("\n".join(lines))
+
+
+def plot(path: Path, data: dict) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    im, soap = data["index_matched"], data["soap"]
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4.5))
+    for name, runs, rows, colour in (("tracer", im["tracer_runs"], im["tracer_rows"], "C0"),
+                                     ("volpath", im["volpath_runs"], im["volpath_rows"], "C3")):
+        ax.loglog([r["seconds"] for r in runs], [r["error"] for r in runs], ".", color=colour, alpha=0.35)
+        ax.loglog([r["seconds"] for r in rows], [r["error"] for r in rows], "o-", color=colour,
+                  label=f"{name} (median of {data['provenance']['repeats']})")
+    errors = np.geomspace(min(ERROR_LEVELS), max(r["error"] for r in im["volpath_rows"]), 50)
+    for key, colour in (("tracer_model", "C0"), ("volpath_model", "C3")):
+        model = CostModel(**im[key])
+        ax.loglog([model.seconds_at(e) for e in errors], errors, "--", color=colour, lw=0.8, alpha=0.7)
+    ax.set_xlabel("seconds")
+    ax.set_ylabel("RMS relative error in the glow")
+    ax.set_title("index-matched slab, 32 x 32 px of 0.5 mm (dashed: cost models)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    bx.loglog([r["seconds"] for r in soap["runs"]], [r["error"] for r in soap["runs"]], "o-", color="C0",
+              label="tracer")
+    bx.axhline(TARGET_ERROR, color="k", lw=0.8, ls="--", label="2 %")
+    bx.axvline(soap["seconds_to_target_model"], color="k", lw=0.8, ls=":")
+    bx.set_xlabel("seconds")
+    bx.set_ylabel("RMS relative error in the glow")
+    bx.set_title("default scene, soap, 256 x 256 px of 0.1 mm")
+    bx.grid(True, which="both", alpha=0.3)
+    bx.legend()
+    fig.suptitle(f"slab tracer benchmark ({data['provenance']['mode']}, {data['provenance']['cores']} "
+                 "shared cores: timings noisy)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+# --------------------------------------------------------------------------
+# main
+# --------------------------------------------------------------------------
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--quick", action="store_true", help="smaller budgets (a few minutes)")
+    parser.add_argument("--repeats", type=int, default=3, help="seeds per budget (default 3)")
+    parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results",
+                        help="output folder (default benchmarks/results)")
+    args = parser.parse_args(argv)
+    if args.repeats < 1:
+        parser.error("`--repeats` must be >= 1")
+    if select_backend().name == "numpy":
+        parser.error("volpath needs a Dr.Jit backend; this machine runs numpy only")
+    mode = "quick" if args.quick else "full"
+    plan = PLANS[mode]
+    started = time.perf_counter()
+
+    def log(message: str) -> None:
+        print(f"[{time.perf_counter() - started:7.1f} s] {message}", flush=True)
+
+    # warm-ups: kernel compilation is paid here, not in the timings
+    render_slab(INDEX_MATCHED_SCENE, INDEX_MATCHED_MEDIUM, TracerSettings(photons=4096, seed=1))
+    render_slab(SOAP_SCENE, SOAP_MEDIUM, TracerSettings(photons=4096, seed=1))
+    render_volpath(INDEX_MATCHED_SCENE, INDEX_MATCHED_MEDIUM, VolpathSettings(spp=16, batches=2, seed=1))
+    log("warm-up done")
+
+    reference = render_slab(INDEX_MATCHED_SCENE, INDEX_MATCHED_MEDIUM,
+                            TracerSettings(photons=plan["reference_photons"], seed=7))
+    log(f"index-matched reference: {reference.photons} photons in {reference.seconds:.1f} s")
+    mask = glow_mask(reference.radiance)
+    tracer_runs = tracer_series(INDEX_MATCHED_SCENE, INDEX_MATCHED_MEDIUM, plan["tracer_photons"],
+                                args.repeats, reference, log)
+    volpath_runs = volpath_series(INDEX_MATCHED_SCENE, INDEX_MATCHED_MEDIUM, plan["volpath_spp"],
+                                  args.repeats, reference, log)
+    tracer_rows = _median_rows(tracer_runs, "photons")
+    volpath_rows = _median_rows(volpath_runs, "spp")
+    tracer_model = fit_cost_model(tracer_runs, tracer_rows, "photons")
+    volpath_model = fit_cost_model(volpath_runs, volpath_rows, "spp")
+
+    soap_reference = render_slab(SOAP_SCENE, SOAP_MEDIUM,
+                                 TracerSettings(photons=plan["soap_reference_photons"], seed=8))
+    log(f"soap reference: {soap_reference.photons} photons in {soap_reference.seconds:.1f} s")
+    soap = soap_time_to_target(SOAP_SCENE, SOAP_MEDIUM, plan["soap_photons"], soap_reference, log)
+
+    data = {
+        "provenance": provenance(mode, args.repeats),
+        "index_matched": {
+            "scene": INDEX_MATCHED_SCENE.to_dict(), "medium": INDEX_MATCHED_MEDIUM.to_dict(),
+            "reference_photons": reference.photons, "reference_seconds": reference.seconds,
+            "reference_error": float(np.sqrt(np.mean((reference.stderr[mask] / reference.radiance[mask]) ** 2))),
+            "glow_pixels": int(mask.sum()),
+            "tracer_runs": tracer_runs, "volpath_runs": volpath_runs,
+            "tracer_rows": tracer_rows, "volpath_rows": volpath_rows,
+            "tracer_model": asdict(tracer_model), "volpath_model": asdict(volpath_model),
+            "equal_error": equal_error_table(tracer_rows, volpath_rows, tracer_model, volpath_model),
+        },
+        "soap": {"scene": SOAP_SCENE.to_dict(), "medium": SOAP_MEDIUM.to_dict(), **soap},
+        "total_seconds": time.perf_counter() - started,
+    }
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "slab_tracer.json").write_text(json.dumps(data, indent=1))
+    write_markdown(args.out / "slab_tracer.md", data)
+    plot(args.out / "slab_tracer.png", data)
+    log(f"wrote {args.out / 'slab_tracer.md'}, .json and .png")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
