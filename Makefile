@@ -11,9 +11,11 @@ test:
 test-full:
 	SLABFIT_SLOW=full $(PY) -m pytest -q
 
-# The main job on a bundled sample.
+# The main job on a bundled sample: contours and shape class, then the best fit (results in out/).
 sample:
-	.venv/bin/slabfit phase describe "0.9*vmf:25+0.1*hg:-0.3" --json
+	mkdir -p out
+	.venv/bin/slabfit contours samples/soap_hg.dng --json out/soap_hg.contours.json --png out/soap_hg.contours.png
+	.venv/bin/slabfit fit samples/soap_hg.dng --family hg,vmf --json out/soap_hg.fit.json
 
 # Regenerate the bundled sample acquisitions and samples/README.md (a few minutes on 2 cores).
 samples:

@@ -21,7 +21,6 @@ brightest band touches the border.
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 from pathlib import Path
 
@@ -30,7 +29,7 @@ from scipy import ndimage
 
 from acquisition.measurement import AcquisitionError, Measurement
 from acquisition.registration import RegistrationError, register
-from acquisition.sidecar import Sidecar, load_sidecar
+from acquisition.sidecar import Sidecar, load_sidecar_beside
 
 __all__ = ["read_posterised", "grey_levels"]
 
@@ -65,11 +64,9 @@ def read_posterised(path, sidecar: Sidecar | None = None) -> Measurement:
     path = Path(path)
     if not path.is_file():
         raise AcquisitionError(f"{path}: no such file")
-    sidecar_path = path.with_suffix(".json")
-    explicit_direction = False
+    explicit_direction = True  # a Sidecar object passed in is trusted as it is
     if sidecar is None:
-        sidecar = load_sidecar(sidecar_path)
-        explicit_direction = "travel_direction_px" in json.loads(sidecar_path.read_text()).get("laser", {})
+        sidecar, explicit_direction = load_sidecar_beside(path)
     image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if image is None:
         raise AcquisitionError(f"{path.name}: not an image OpenCV can read (PNG, TIFF, JPEG, ...)")

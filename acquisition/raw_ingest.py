@@ -40,7 +40,6 @@ non-Bayer sensor, an image with no glow, an all-saturated glow.
 from __future__ import annotations
 
 import hashlib
-import json
 import math
 from pathlib import Path
 
@@ -49,7 +48,7 @@ from scipy import ndimage
 
 from acquisition.measurement import AcquisitionError, Measurement
 from acquisition.registration import RegistrationError, register
-from acquisition.sidecar import Sidecar, load_sidecar
+from acquisition.sidecar import Sidecar, load_sidecar_beside
 from acquisition.synthetic import channel_responses
 
 __all__ = ["read_raw", "estimate_noise_model", "SATURATION_FRACTION_MAX"]
@@ -151,11 +150,9 @@ def read_raw(path, sidecar: Sidecar | None = None, dark_frame=None) -> Measureme
     path = Path(path)
     if not path.is_file():
         raise AcquisitionError(f"{path}: no such file")
-    sidecar_path = path.with_suffix(".json")
-    explicit_direction = False
+    explicit_direction = True  # a Sidecar object passed in is trusted as it is
     if sidecar is None:
-        sidecar = load_sidecar(sidecar_path)
-        explicit_direction = "travel_direction_px" in json.loads(sidecar_path.read_text()).get("laser", {})
+        sidecar, explicit_direction = load_sidecar_beside(path)
     cfa, colors, desc, black, white = _read_cfa(path)
     rows, cols = (cfa.shape[0] // 2) * 2, (cfa.shape[1] // 2) * 2
     cfa, colors = cfa[:rows, :cols], colors[:rows, :cols]

@@ -517,3 +517,21 @@ def save_sidecar(sidecar: Sidecar, path: str | os.PathLike) -> Path:
     path = Path(path)
     path.write_text(sidecar.to_json_text(), encoding="utf-8")
     return path
+
+
+def load_sidecar_beside(photo_path: str | os.PathLike) -> tuple[Sidecar, bool]:
+    """The sidecar ``PHOTO.json`` next to a photograph, and whether it states the direction.
+
+    Returns
+    -------
+    (Sidecar, bool)
+        The validated sidecar, and True when ``laser.travel_direction_px`` is
+        in the file (rather than the spec's default): only a stated direction
+        is used without measuring it.
+    """
+    import json as _json
+
+    path = Path(photo_path).with_suffix(".json")
+    sidecar = load_sidecar(path)
+    laser = _json.loads(path.read_text()).get("laser") or {}
+    return sidecar, "travel_direction_px" in laser

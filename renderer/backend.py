@@ -227,16 +227,10 @@ def dr_float_type(requested: str | None = None):
     BackendUnavailableError
         When the chosen backend is numpy (no Dr.Jit type).
     """
-    backend = select_backend(requested)
-    if backend.name == "llvm":
-        from drjit.llvm.ad import Float
+    import importlib
 
-        return Float
-    if backend.name == "cuda":
-        from drjit.cuda.ad import Float
-
-        return Float
-    raise BackendUnavailableError(f"no Dr.Jit array type for the numpy backend ({backend.reason})")
+    module = dr_array_module(requested)
+    return importlib.import_module(module.__name__ + ".ad").Float
 
 
 @functools.cache
