@@ -191,6 +191,7 @@ def fit_family(measurement: Measurement, family: Family, settings: FitSettings |
 
     dim = family.dimension
     start = np.full(dim, 0.5)
+    nlopt.srand(int(settings.seed))  # CRS2's own random numbers: a fit is reproducible
     # global stage
     glob = nlopt.opt(nlopt.GN_CRS2_LM, dim)
     glob.set_lower_bounds(np.zeros(dim))

@@ -27,6 +27,8 @@ def add_parser(sub) -> None:
                         help="photons per render in the global stage (4x local, 16x verification)")
     parser.add_argument("--evaluations", type=int, default=40, help="renders per search stage")
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--posterior", action="store_true",
+                        help="sample the winner's posterior with emcee (68 %% / 95 %% intervals)")
     parser.add_argument("--json", metavar="FIT.json", help="write the fit report as JSON")
 
 
@@ -61,11 +63,33 @@ def run(args) -> int:
     report = fit_families(measurement, names, fit_medium=args.fit_medium, settings=settings,
                           shape_class=shape, progress=progress)
     print(file=sys.stderr)
+    if args.posterior:
+        from fitting.optimise import FitResult
+        from fitting.posterior import sample_posterior
+
+        winner = next(e for e in report.families if e["family"] == report.best["family"])
+        fit = FitResult(**{k: winner[k] for k in FitResult.__dataclass_fields__})
+        post = sample_posterior(measurement, family(fit.family, fit_medium=args.fit_medium), fit, settings,
+                                progress=lambda info: print(f"\rposterior {info['stage']} "
+                                                            f"{info.get('nfev', info.get('steps', ''))}   ",
+                                                            end="", file=sys.stderr, flush=True))
+        print(file=sys.stderr)
+        report.best["interval68"] = post.interval68
+        report.best["interval95"] = post.interval95
+        report.best["posterior"] = {k: getattr(post, k) for k in (
+            "median", "tau", "acceptance", "effective_samples", "converged", "design_renders",
+            "verified_log_likelihood", "seconds", "notes")}
+        report.timings["posterior_seconds"] = post.seconds
     if args.json:
         Path(args.json).write_text(report.to_json() + "\n")
     best = report.best
     print(f"best: {best['family']}  {best['phase']}  C-bar {best['mean_cosine']:.4f}  "
           f"D_C {best['D_C']:.4f}  C-bar^2 {best['C2']:.4f}")
+    if "interval95" in best:
+        for key in ("mean_cosine", "D_C", "C2"):
+            lo68, hi68 = best["interval68"][key]
+            lo95, hi95 = best["interval95"][key]
+            print(f"  {key:12s} 68 % [{lo68:.4f}, {hi68:.4f}]   95 % [{lo95:.4f}, {hi95:.4f}]")
     print(f"{'family':8s} {'phase':40s} {'log L':>12s} {'dBIC':>8s} {'chi2/px':>8s} {'renders':>7s} {'s':>6s}")
     for e in report.families:
         print(f"{e['family']:8s} {e['phase'][:40]:40s} {e['log_likelihood']:12.5g} {e['delta_bic']:8.1f} "

@@ -80,3 +80,21 @@ def test_fit_cli_writes_the_report(tmp_path, capsys):
     assert {e["family"] for e in report["families"]} == {"hg", "vmf"}
     assert all("evidence" in e and "delta_bic" in e for e in report["families"])
     assert "best:" in capsys.readouterr().out
+
+
+def test_posterior_reports_intervals_and_chain_diagnostics():
+    from fitting.posterior import Posterior, sample_posterior
+
+    measurement = load_measurement(SAMPLES / "soap_hg.dng")
+    settings = FitSettings(photons=3_000, global_evaluations=6, local_evaluations=6)
+    fit = fit_family(measurement, family("hg"), settings)
+    post = sample_posterior(measurement, family("hg"), fit, settings, max_steps=3_000)
+    for key in ("g", "mean_cosine", "D_C", "C2"):
+        lo95, hi95 = post.interval95[key]
+        lo68, hi68 = post.interval68[key]
+        assert lo95 <= lo68 <= post.median[key] <= hi68 <= hi95
+    assert post.median["mean_cosine"] == pytest.approx(post.median["g"])  # HG: C-bar = g
+    assert all(np.isfinite(post.tau)) and 0.1 < post.acceptance < 0.9
+    assert post.effective_samples > 50
+    assert np.isfinite(post.verified_log_likelihood)
+    assert Posterior.from_json(post.to_json()) == post

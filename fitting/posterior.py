@@ -1,0 +1,263 @@
+"""Posteriors with emcee on a render-trained surrogate of the log-likelihood.
+
+A posterior needs thousands of likelihood evaluations and a render takes
+seconds, so the sampler does not render. Instead (an emulator of the
+family's log-likelihood around the optimum):
+
+1. **design**: around the best fit (unit-box coordinates of
+   ``fitting.optimise``), the log-likelihood is rendered at the optimum,
+   at +-delta along every axis, and at ``8 d + 4`` Latin-hypercube points of
+   the box optimum +- scale; the scale per axis is set from the axis
+   curvature so the box reaches ~``BOX_LOG_L_DROP`` below the maximum (wide
+   enough to hold the 95 % region many times over), within [0.002, 0.5].
+   Every design render uses the same photons and seed (common random
+   numbers), so the sampled surface is smooth;
+2. **surrogate**: a thin-plate-spline RBF with a quadratic polynomial
+   (``scipy.interpolate.RBFInterpolator``, light smoothing) through the
+   design values; outside the design box the log-posterior is -inf, and if
+   more than 2 % of the samples sit against the box wall the box is doubled
+   along that axis and the design repeated (at most twice);
+3. **sampling**: ``emcee.EnsembleSampler`` with ``4 d + 8`` walkers started
+   in a small ball around the optimum, run in chunks until the chain is
+   longer than 50 integrated autocorrelation times and tau changed by less
+   than 5 % (or ``max_steps``); tau, the acceptance fraction and the
+   effective sample size are reported;
+4. **forward-model error**: the surrogate holds one realisation of the
+   render noise, whose optimum is off the noise-free one by more than the
+   data's own precision when the data are very informative. A second
+   realisation (new seed) is rendered along the axes through the optimum;
+   the shift of the parabola vertices, divided by sqrt(2), is the Monte Carlo
+   standard deviation of the optimum per axis, and every sample is
+   convolved with it (Gaussian, in unit-box coordinates). Without this step
+   the intervals would be false precision;
+5. **derived quantities**: C-bar, D_C and C-bar^2 of every (thinned) sample;
+   68 % and 95 % central intervals of parameters and functionals;
+6. **verification**: a fresh render (new seed, 4x photons) at the posterior
+   median, whose log-likelihood is reported beside the surrogate's.
+
+The prior is uniform in the unit-box coordinates (uniform in g and w, log-
+uniform in kappa). Degenerate families (Fig. 1a) show as wide or multi-modal
+posteriors because the surrogate is fitted to the rendered surface, not to a
+Gaussian.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Callable
+
+import emcee
+import numpy as np
+from scipy.interpolate import RBFInterpolator
+from scipy.stats import qmc
+
+from acquisition.measurement import Measurement
+from fitting.families import Family
+from fitting.optimise import FitResult, FitSettings, ForwardModel
+
+__all__ = ["Posterior", "sample_posterior", "BOX_LOG_L_DROP"]
+
+#: The design box reaches about this far below the maximum log-likelihood along each axis.
+BOX_LOG_L_DROP = 30.0
+
+
+@dataclass
+class Posterior:
+    """The posterior of one family.
+
+    Attributes
+    ----------
+    family : str
+    median, interval68, interval95 : dict
+        By name: parameters and the functionals ``mean_cosine``, ``D_C``, ``C2``.
+    samples : dict
+        Thinned samples by name (lists), for plots.
+    tau : list of float
+        Integrated autocorrelation time per coordinate (steps).
+    acceptance : float
+        Mean acceptance fraction.
+    effective_samples : float
+        walkers * steps / max(tau).
+    converged : bool
+        Chain longer than 50 tau with a stable tau.
+    design_renders : int
+    surrogate_log_likelihood, verified_log_likelihood : float
+        At the posterior median: surrogate and a fresh render.
+    seconds : float
+    """
+
+    family: str
+    median: dict
+    interval68: dict
+    interval95: dict
+    samples: dict
+    tau: list
+    acceptance: float
+    effective_samples: float
+    converged: bool
+    design_renders: int
+    surrogate_log_likelihood: float
+    verified_log_likelihood: float
+    seconds: float
+    notes: list = field(default_factory=list)
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self))
+
+    @classmethod
+    def from_json(cls, text: str) -> "Posterior":
+        return cls(**json.loads(text))
+
+
+def _unit_from_values(family: Family, values) -> np.ndarray:
+    z = family.to_unbounded(values)
+    return 1.0 / (1.0 + np.exp(-z))
+
+
+def _values_from_unit(family: Family, unit) -> np.ndarray:
+    unit = np.clip(np.asarray(unit, dtype=np.float64), 1e-9, 1.0 - 1e-9)
+    return family.from_unbounded(np.log(unit / (1.0 - unit)))
+
+
+def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
+                     settings: FitSettings | None = None, max_steps: int = 20_000,
+                     seed: int = 0, progress: Callable[[dict], None] | None = None) -> Posterior:
+    """Posterior of ``family`` around its best fit ``fit`` (module docstring)."""
+    settings = settings or FitSettings()
+    started = time.perf_counter()
+    model = ForwardModel(measurement, family)
+    photons = 4 * settings.photons
+    dim = family.dimension
+    x0 = _unit_from_values(family, [fit.parameters[n] for n in family.names])
+    notes = []
+
+    def log_l(unit, seed=settings.seed) -> float:
+        values = _values_from_unit(family, unit)
+        if not family.feasible(values):
+            return -1e300
+        like, _ = model.score(values, photons, seed)
+        if progress is not None:
+            progress({"stage": "design", "nfev": model.renders})
+        return like.log_likelihood
+
+    # 1. axis curvature -> box scale
+    f0 = log_l(x0)
+    delta = 0.02
+    scale = np.empty(dim)
+    design_x, design_y = [x0], [f0]
+    for i in range(dim):
+        step = np.zeros(dim)
+        step[i] = delta
+        lo, hi = np.clip(x0 - step, 1e-6, 1 - 1e-6), np.clip(x0 + step, 1e-6, 1 - 1e-6)
+        fl, fh = log_l(lo), log_l(hi)
+        design_x += [lo, hi]
+        design_y += [fl, fh]
+        curvature = max(-(fl + fh - 2.0 * f0) / delta**2, 1e-6)
+        scale[i] = float(np.clip(math.sqrt(2.0 * BOX_LOG_L_DROP / curvature), 0.002, 0.5))
+
+    rng = np.random.default_rng(seed)
+    for attempt in range(3):
+        box_lo = np.clip(x0 - scale, 1e-6, 1 - 1e-6)
+        box_hi = np.clip(x0 + scale, 1e-6, 1 - 1e-6)
+        lhs = qmc.LatinHypercube(d=dim, seed=rng).random(8 * dim + 4)
+        for u in lhs:
+            x = box_lo + u * (box_hi - box_lo)
+            design_x.append(x)
+            design_y.append(log_l(x))
+        xs, ys = np.array(design_x), np.array(design_y)
+        ok = ys > -1e299
+        span = (box_hi - box_lo)
+        surrogate = RBFInterpolator((xs[ok] - box_lo) / span, ys[ok], kernel="thin_plate_spline",
+                                    degree=2, smoothing=1e-3 * max(len(ys), 1))
+        best = float(np.max(ys[ok]))
+
+        def log_prob(x):
+            if np.any(x <= box_lo) or np.any(x >= box_hi):
+                return -np.inf
+            value = float(surrogate(((x - box_lo) / span)[None, :])[0])
+            return value - best if math.isfinite(value) else -np.inf
+
+        walkers = 4 * dim + 8
+        start = x0 + 0.01 * scale * rng.normal(size=(walkers, dim))
+        start = np.clip(start, box_lo + 1e-9, box_hi - 1e-9)
+        sampler = emcee.EnsembleSampler(walkers, dim, log_prob, vectorize=False)
+        state = start
+        tau_old = None
+        converged = False
+        steps = 0
+        while steps < max_steps:
+            state = sampler.run_mcmc(state, 500, progress=False)
+            steps += 500
+            tau = sampler.get_autocorr_time(tol=0)
+            if progress is not None:
+                progress({"stage": "sampling", "steps": steps, "tau": float(np.max(tau))})
+            if tau_old is not None and np.all(steps > 50 * tau) and np.all(np.abs(tau - tau_old) < 0.05 * tau):
+                converged = True
+                break
+            tau_old = tau
+        chain = sampler.get_chain(discard=int(2 * np.max(tau)) + 1, flat=True,
+                                  thin=max(int(np.max(tau) / 2), 1))
+        at_wall = np.mean((chain - box_lo < 0.02 * span) | (box_hi - chain < 0.02 * span), axis=0)
+        grow = (at_wall > 0.02) & ((box_lo > 1e-5) | (box_hi < 1 - 1e-5))
+        if not grow.any() or attempt == 2:
+            if grow.any():
+                notes.append("posterior mass still at the design-box wall after two enlargements")
+            break
+        scale = np.where(grow, np.minimum(2.0 * scale, 0.5), scale)
+        notes.append(f"design box enlarged along {[family.names[i] for i in np.where(grow)[0]]}")
+
+    # forward-model (Monte Carlo) error of the optimum, from a second noise realisation
+    mc_sigma = np.zeros(dim)
+    other_seed = settings.seed + 7919
+
+    def vertex(fm, f0_, fp, h):
+        curv = fp + fm - 2.0 * f0_
+        return 0.0 if curv >= 0 else 0.5 * h * (fm - fp) / curv
+
+    g0 = log_l(x0, other_seed)
+    for i in range(dim):
+        h = 0.5 * scale[i]
+        step = np.zeros(dim)
+        step[i] = h
+        lo, hi = np.clip(x0 - step, 1e-6, 1 - 1e-6), np.clip(x0 + step, 1e-6, 1 - 1e-6)
+        a = vertex(float(surrogate(((lo - box_lo) / span)[None])[0]),
+                   float(surrogate(((x0 - box_lo) / span)[None])[0]),
+                   float(surrogate(((hi - box_lo) / span)[None])[0]), h)
+        b = vertex(log_l(lo, other_seed), g0, log_l(hi, other_seed), h)
+        mc_sigma[i] = abs(a - b) / math.sqrt(2.0)
+    chain = np.clip(chain + rng.normal(size=chain.shape) * mc_sigma, 1e-9, 1 - 1e-9)
+    notes.append("forward-model error (unit box) per axis: "
+                 + ", ".join(f"{n} {v:.2g}" for n, v in zip(family.names, mc_sigma)))
+
+    values = np.array([_values_from_unit(family, x) for x in chain])
+    derived = {name: values[:, i] for i, name in enumerate(family.names)}
+    phases = [family.phase(v) for v in values]
+    derived["mean_cosine"] = np.array([p.mean_cosine for p in phases])
+    derived["D_C"] = np.array([p.D_C for p in phases])
+    derived["C2"] = np.array([p.C2 for p in phases])
+
+    def central(a, level):
+        lo, hi = np.percentile(a, [50 - level / 2, 50 + level / 2])
+        return [float(lo), float(hi)]
+
+    median_x = np.median(chain, axis=0)
+    like, _ = model.score(_values_from_unit(family, median_x), 4 * photons, settings.seed + 2000)
+    tau = sampler.get_autocorr_time(tol=0)
+    n_keep = min(len(chain), 2000)
+    pick = rng.choice(len(chain), size=n_keep, replace=False) if len(chain) > n_keep else slice(None)
+    return Posterior(
+        family=family.name,
+        median={k: float(np.median(v)) for k, v in derived.items()},
+        interval68={k: central(v, 68) for k, v in derived.items()},
+        interval95={k: central(v, 95) for k, v in derived.items()},
+        samples={k: v[pick].tolist() for k, v in derived.items()},
+        tau=[float(t) for t in tau],
+        acceptance=float(np.mean(sampler.acceptance_fraction)),
+        effective_samples=float(walkers * steps / max(float(np.max(tau)), 1.0)),
+        converged=bool(converged), design_renders=model.renders,
+        surrogate_log_likelihood=float(log_prob(median_x) + best),
+        verified_log_likelihood=float(like.log_likelihood),
+        seconds=time.perf_counter() - started, notes=notes)
