@@ -32,7 +32,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Callable
 
 from acquisition.measurement import Measurement
-from fitting.families import FAMILIES, family
+from renderer.phase.families import FAMILIES, family
 from fitting.optimise import FitResult, FitSettings, fit_family
 
 __all__ = ["FitReport", "fit_families", "DISTINGUISHABLE_BIC"]

@@ -3,7 +3,7 @@
 For one family, the objective is minus the log-likelihood of the measurement
 (``fitting.likelihood``) given a render of the laser-slab forward model
 (``renderer.slab_tracer``) on the measurement's grid. The search runs in
-the unit box of the family's mapped parameters (``fitting.families``), in
+the unit box of the family's mapped parameters (``renderer.phase.families``), in
 three stages with a growing photon budget:
 
 1. **global**: NLopt ``GN_CRS2_LM`` (controlled random search with local
@@ -32,7 +32,7 @@ import nlopt
 import numpy as np
 
 from acquisition.measurement import Measurement
-from fitting.families import Family
+from renderer.phase.families import Family
 from fitting.likelihood import LikelihoodResult, posterised_log_likelihood, raw_log_likelihood
 from renderer.phase import describe
 from renderer.slab_scene import Medium, SlabScene

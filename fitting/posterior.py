@@ -55,7 +55,7 @@ from scipy.interpolate import RBFInterpolator
 from scipy.stats import qmc
 
 from acquisition.measurement import Measurement
-from fitting.families import Family
+from renderer.phase.families import Family
 from fitting.optimise import FitResult, FitSettings, ForwardModel
 
 __all__ = ["Posterior", "sample_posterior", "BOX_LOG_L_DROP"]

@@ -20,7 +20,8 @@ from renderer.phase import PhaseSpecError, ParameterRangeError
 from renderer.slab_scene import SceneError
 from acquisition.measurement import AcquisitionError
 from acquisition.posterise import PosteriseError
-from fitting.families import FamilyError
+from renderer.phase.families import FamilyError
+from analysis.design import DesignError
 
 __all__ = ["main", "INPUT_ERRORS"]
 
@@ -28,7 +29,7 @@ __all__ = ["main", "INPUT_ERRORS"]
 #: Exceptions that mean "the user gave bad input" (exit status 2).
 INPUT_ERRORS: tuple[type[BaseException], ...] = (PhaseSpecError, ParameterRangeError, SidecarError,
                                                  SceneError, SensorError, AcquisitionError,
-                                                 FamilyError, PosteriseError)
+                                                 FamilyError, PosteriseError, DesignError)
 
 EPILOG = """examples:
   slabfit phase describe 0.9*vmf:25+0.1*hg:-0.3 --json
@@ -38,6 +39,8 @@ EPILOG = """examples:
   slabfit synth --phase vmf:10 --sigma-s-per-mm 1.96 --sigma-a-per-mm 0.04 --sidecar photo.json -o wax.dng
   slabfit contours samples/soap_hg.dng --json contours.json --png contours.png
   slabfit fit samples/soap_hg.dng --family hg,vmf --json fit.json
+  slabfit design --target 0.5,2.4 --family vmf+hg
+  slabfit interpolate hg:0 hg:0.9 --steps 7
 """
 
 
@@ -185,10 +188,11 @@ def build_parser() -> argparse.ArgumentParser:
     _phase_parser(sub)
     _render_parser(sub)
     _synth_parser(sub)
-    from slabfit import contours_command, fit_command
+    from slabfit import contours_command, design_command, fit_command
 
     contours_command.add_parser(sub)
     fit_command.add_parser(sub)
+    design_command.add_parsers(sub)
     return parser
 
 
@@ -282,8 +286,21 @@ def _run_fit(args) -> int:
     return fit_command.run(args)
 
 
+def _run_design(args) -> int:
+    from slabfit import design_command
+
+    return design_command.run_design(args)
+
+
+def _run_interpolate(args) -> int:
+    from slabfit import design_command
+
+    return design_command.run_interpolate(args)
+
+
 _COMMANDS = {"phase": _run_phase, "render": _run_render, "synth": _run_synth,
-             "contours": _run_contours, "fit": _run_fit}
+             "contours": _run_contours, "fit": _run_fit, "design": _run_design,
+             "interpolate": _run_interpolate}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -8,7 +8,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from fitting.families import FAMILIES
+from renderer.phase.families import FAMILIES
 
 EXAMPLES = """examples:
   slabfit fit samples/soap_hg.dng --family hg --json fit.json
@@ -35,7 +35,7 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     from acquisition.contour_report import measure_contours
     from acquisition.load import load_measurement
-    from fitting.families import family
+    from renderer.phase.families import family
     from fitting.model_selection import fit_families
     from fitting.optimise import FitSettings
 

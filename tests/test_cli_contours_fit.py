@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from acquisition.load import load_measurement
-from fitting.families import family
+from renderer.phase.families import family
 from fitting.optimise import FitResult, FitSettings, fit_family
 from slabfit.cli import main
 

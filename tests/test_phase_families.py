@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from fitting.families import FAMILIES, FamilyError, family
+from renderer.phase.families import FAMILIES, FamilyError, family
 from renderer.phase import Mixture
 
 

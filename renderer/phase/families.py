@@ -1,4 +1,4 @@
-"""Phase-function families to fit (Sec. 3.3, 8.1), and their unbounded coordinates.
+"""Parametric phase-function families (Sec. 3.3, 8.1), and their unbounded coordinates.
 
 Each family is a set of named parameters with physical bounds, a map to
 unbounded coordinates for the optimiser and the sampler (a logistic map of
@@ -36,7 +36,7 @@ import numpy as np
 
 from renderer.phase import HenyeyGreenstein, Isotropic, Mixture, PhaseFunction, VonMisesFisher
 
-__all__ = ["Parameter", "Family", "FAMILIES", "family", "FamilyError"]
+__all__ = ["Parameter", "Family", "FAMILIES", "family", "family_of", "FamilyError"]
 
 
 class FamilyError(ValueError):
@@ -187,3 +187,35 @@ def family(name: str, fit_medium: bool = False) -> Family:
     except KeyError:
         raise FamilyError(f"unknown family {name!r}; valid families: {', '.join(FAMILIES)}") from None
     return found.with_medium(fit_medium)
+
+
+def family_of(phase: PhaseFunction) -> tuple[Family, np.ndarray]:
+    """The family a phase function belongs to, and its natural parameters there.
+
+    Raises
+    ------
+    FamilyError
+        For a phase function outside every family (a tabulated one, a
+        backward single lobe, a mixture whose first lobe is not forward).
+    """
+    def kind(lobe):
+        if isinstance(lobe, HenyeyGreenstein):
+            return "hg", lobe.g
+        if isinstance(lobe, VonMisesFisher):
+            return "vmf", lobe.kappa
+        if isinstance(lobe, Isotropic):
+            return "iso", None
+        raise FamilyError(f"{phase.to_spec()[:40]!r} is not in a parametric family (tabulated lobe)")
+
+    if not isinstance(phase, Mixture):
+        name, value = kind(phase)
+        if name == "iso":
+            return FAMILIES["hg"], np.array([0.0])
+        fam = FAMILIES[name]
+        return fam, np.array([value])
+    (fk, fv), (sk, sv) = kind(phase.first), kind(phase.second)
+    name = f"{fk}+{sk}"
+    if name not in FAMILIES:
+        raise FamilyError(f"{phase.to_spec()!r}: no family {name!r}; valid families: {', '.join(FAMILIES)}")
+    values = [fv, phase.weight] if sk == "iso" else [fv, sv, phase.weight]
+    return FAMILIES[name], np.array(values, dtype=float)
