@@ -38,7 +38,7 @@ def load_measurement(path, sidecar: Sidecar | None = None, dark_frame=None) -> M
 
     path = Path(path)
     if not path.is_file():
-        raise AcquisitionError(f"{path}: no such file")
+        raise FileNotFoundError(f"{path}: no such file")
     kind = sniff_format(path)
     if kind == "image":
         return read_posterised(path, sidecar)

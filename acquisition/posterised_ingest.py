@@ -21,7 +21,6 @@ brightest band touches the border.
 from __future__ import annotations
 
 import hashlib
-import os
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +28,7 @@ from scipy import ndimage
 
 from acquisition.measurement import AcquisitionError, Measurement
 from acquisition.registration import RegistrationError, register
-from acquisition.sidecar import Sidecar, load_sidecar_beside
+from acquisition.sidecar import Sidecar, photo_and_sidecar
 
 __all__ = ["read_posterised", "grey_levels"]
 
@@ -58,15 +57,9 @@ def read_posterised(path, sidecar: Sidecar | None = None) -> Measurement:
     AcquisitionError
         With the file name and what is wrong.
     """
-    os.environ.setdefault("OPENCV_IO_ENABLE_OPENEXR", "0")
     import cv2
 
-    path = Path(path)
-    if not path.is_file():
-        raise AcquisitionError(f"{path}: no such file")
-    explicit_direction = True  # a Sidecar object passed in is trusted as it is
-    if sidecar is None:
-        sidecar, explicit_direction = load_sidecar_beside(path)
+    path, sidecar, explicit_direction = photo_and_sidecar(path, sidecar)
     image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if image is None:
         raise AcquisitionError(f"{path.name}: not an image OpenCV can read (PNG, TIFF, JPEG, ...)")

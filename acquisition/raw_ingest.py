@@ -48,7 +48,7 @@ from scipy import ndimage
 
 from acquisition.measurement import AcquisitionError, Measurement
 from acquisition.registration import RegistrationError, register
-from acquisition.sidecar import Sidecar, load_sidecar_beside
+from acquisition.sidecar import Sidecar, photo_and_sidecar
 from acquisition.synthetic import channel_responses
 
 __all__ = ["read_raw", "estimate_noise_model", "SATURATION_FRACTION_MAX"]
@@ -147,12 +147,7 @@ def read_raw(path, sidecar: Sidecar | None = None, dark_frame=None) -> Measureme
     AcquisitionError
         With the file name and what is wrong (module docstring).
     """
-    path = Path(path)
-    if not path.is_file():
-        raise AcquisitionError(f"{path}: no such file")
-    explicit_direction = True  # a Sidecar object passed in is trusted as it is
-    if sidecar is None:
-        sidecar, explicit_direction = load_sidecar_beside(path)
+    path, sidecar, explicit_direction = photo_and_sidecar(path, sidecar)
     cfa, colors, desc, black, white = _read_cfa(path)
     rows, cols = (cfa.shape[0] // 2) * 2, (cfa.shape[1] // 2) * 2
     cfa, colors = cfa[:rows, :cols], colors[:rows, :cols]

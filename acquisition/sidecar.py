@@ -519,6 +519,26 @@ def save_sidecar(sidecar: Sidecar, path: str | os.PathLike) -> Path:
     return path
 
 
+def photo_and_sidecar(photo_path, sidecar: Sidecar | None = None) -> tuple[Path, Sidecar, bool]:
+    """The photograph's path (checked to exist), its sidecar, and whether the direction is stated.
+
+    A ``sidecar`` passed in is used as it is (its direction trusted);
+    otherwise ``PHOTO.json`` is loaded (:func:`load_sidecar_beside`).
+
+    Raises
+    ------
+    FileNotFoundError
+        When the photograph does not exist.
+    """
+    path = Path(photo_path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such file")
+    if sidecar is not None:
+        return path, sidecar, True
+    loaded, stated = load_sidecar_beside(path)
+    return path, loaded, stated
+
+
 def load_sidecar_beside(photo_path: str | os.PathLike) -> tuple[Sidecar, bool]:
     """The sidecar ``PHOTO.json`` next to a photograph, and whether it states the direction.
 
