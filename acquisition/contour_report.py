@@ -22,7 +22,7 @@ from scipy import ndimage
 from acquisition.contours import Contour, extract_contours
 from acquisition.measurement import AcquisitionError, Measurement
 from acquisition.posterise import log_band_edges
-from acquisition.shape import ShapeClass, classify_contours
+from acquisition.shape import ShapeClass, back_trough, classify_contours
 
 __all__ = ["ContourReport", "contour_levels", "measure_contours"]
 
@@ -132,7 +132,12 @@ def measure_contours(measurement: Measurement, levels: int = 8,
             "reach it" if contours else "no contour found: is there a glow?")
     if cut:
         warnings.append(f"{len(cut)} faint contour(s) reach the image border and are not used for shape")
-    shape = classify_contours(contours)
+    if measurement.kind == "raw":
+        trough = back_trough(measurement.signal, reg, pitch, measurement.variance, measurement.valid)
+        shape = classify_contours(contours, trough)
+    else:
+        trough = back_trough(measurement.band, reg, pitch, banded=True)
+        shape = classify_contours(contours, trough, banded=True)
     s, o = measurement.grid_scale, measurement.grid_offset
     ex, ey = reg.entry_px
     return ContourReport(

@@ -41,6 +41,7 @@ import numpy as np
 from acquisition.contours import Contour
 
 __all__ = ["ContourShape", "ShapeClass", "describe_contour", "classify_contours", "measurement_score",
+           "back_trough", "TROUGH_THRESHOLD",
            "DIMPLE_THRESHOLD", "DIMPLE_SCALE"]
 
 _CALIBRATION = Path(__file__).with_name("data") / "shape_calibration.json"
@@ -55,6 +56,18 @@ def _load_rule() -> tuple[float, float]:
 
 #: Dimple depth (relative to the contour's equivalent diameter) above which a contour is an apple.
 DIMPLE_THRESHOLD, DIMPLE_SCALE = _load_rule()
+
+
+def _load_trough_rule() -> tuple[float, float]:
+    if _CALIBRATION.exists():
+        rule = json.loads(_CALIBRATION.read_text()).get("trough_rule")
+        if rule:
+            return float(rule["trough_threshold"]), float(rule["trough_scale"])
+    return 0.02, 0.01  # before the first calibration run
+
+
+#: Back-trough depth (relative to the axis intensity) above which a measurement is an apple.
+TROUGH_THRESHOLD, TROUGH_SCALE = _load_trough_rule()
 
 
 @dataclass(frozen=True)
@@ -88,15 +101,17 @@ class ShapeClass:
     confidence: float
     decisive_edge: int | None
     contours: list
+    back_trough: float | None = None
 
     def to_dict(self) -> dict:
         return {"shape_class": self.shape_class, "confidence": self.confidence,
-                "decisive_edge": self.decisive_edge, "contours": [asdict(c) for c in self.contours]}
+                "decisive_edge": self.decisive_edge, "back_trough": self.back_trough,
+                "contours": [asdict(c) for c in self.contours]}
 
     @classmethod
     def from_dict(cls, d: dict) -> "ShapeClass":
         return cls(d["shape_class"], float(d["confidence"]), d["decisive_edge"],
-                   [ContourShape(**c) for c in d["contours"]])
+                   [ContourShape(**c) for c in d["contours"]], d.get("back_trough"))
 
 
 def _logistic(margin: float) -> float:
@@ -155,10 +170,88 @@ def measurement_score(shapes: list[ContourShape]) -> float:
     return depths[1] if len(depths) > 1 else (depths[0] if depths else float("nan"))
 
 
-def classify_contours(contours: list[Contour]) -> ShapeClass:
-    """The measurement's class from its reliable contours (module docstring)."""
+def back_trough(image: np.ndarray, registration, pixel_pitch_mm: float, variance=None, valid=None,
+                banded: bool = False) -> float:
+    """Depth of the trough on the axis just behind the entry point (module docstring).
+
+    Parameters
+    ----------
+    image : ndarray
+        Linear signal (RAW) or band index (``banded=True``).
+    registration : Registration
+    pixel_pitch_mm : float
+    variance : ndarray, optional
+        Noise variance of ``image`` (RAW); without it every trough counts.
+    valid : ndarray of bool, optional
+    banded : bool
+        ``image`` holds band indices: the depth is in bands, no smoothing.
+
+    Returns
+    -------
+    float
+        The largest significant relative depth (bands for banded input); 0
+        when the axis is highest everywhere.
+    """
+    from scipy import ndimage
+
+    from acquisition.contours import mirror_average
+    from acquisition.masking import fill_invalid
+
+    img = np.asarray(image, dtype=np.float64)
+    if valid is not None:
+        img = fill_invalid(img, valid)
+    smooth = img if banded else ndimage.gaussian_filter(img, 1.0)
+    smooth = mirror_average(smooth, registration)
+    noise = None
+    if variance is not None and not banded:
+        noise = np.sqrt(ndimage.gaussian_filter(np.asarray(variance, float), 1.0) / (8.0 * math.pi))
+    ex, ey = registration.entry_px
+    tx, ty = registration.travel_direction_px
+    step = 0.5
+    across = np.arange(0.0, 3.0 / pixel_pitch_mm + step, step)
+    best = 0.0
+    for back in np.arange(0.2 / pixel_pitch_mm, 1.5 / pixel_pitch_mm + step, step):
+        x = ex - back * tx - across * ty
+        y = ey - back * ty + across * tx
+        coords = [y, x]
+        order = 0 if banded else 1
+        prof = ndimage.map_coordinates(smooth, coords, order=order, mode="nearest")
+        k = int(np.argmax(prof))
+        depth = prof[k] - prof[0]
+        if depth <= 0:
+            continue
+        if banded:
+            best = max(best, float(depth))
+            continue
+        if noise is not None:
+            sd = ndimage.map_coordinates(noise, coords, order=1, mode="nearest")
+            if depth < 4.0 * math.hypot(sd[0], sd[k]) or prof[0] < 20.0 * sd[0]:
+                continue
+        best = max(best, float(depth / max(prof[0], 1e-300)))
+    return best
+
+
+def classify_contours(contours: list[Contour], trough: float | None = None,
+                      banded: bool = False) -> ShapeClass:
+    """The measurement's class (module docstring).
+
+    Parameters
+    ----------
+    contours : list of Contour
+    trough : float, optional
+        :func:`back_trough` of the image; when given it decides.
+    banded : bool
+        The trough is in bands (posterised input): apple when >= 1 band.
+    """
     shapes = [describe_contour(c) for c in contours]
     usable = [s for s, c in zip(shapes, contours) if c.reliable]
+    if trough is not None:
+        if banded:
+            margin = (trough - 0.5) / 0.25
+        else:
+            margin = (trough - TROUGH_THRESHOLD) / TROUGH_SCALE
+        return ShapeClass("apple" if margin > 0 else "teardrop", _logistic(abs(margin)), None, shapes,
+                          float(trough))
     if not usable:
         return ShapeClass("unknown", 0.5, None, shapes)
     score = measurement_score(usable)

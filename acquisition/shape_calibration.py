@@ -33,7 +33,7 @@ import numpy as np
 from acquisition.contours import extract_contours
 from acquisition.contour_report import contour_levels
 from acquisition.registration import Registration, register
-from acquisition.shape import describe_contour, measurement_score
+from acquisition.shape import back_trough, describe_contour, measurement_score
 from renderer.phase import parse_phase
 from renderer.slab_scene import Medium, SlabScene
 from renderer.slab_tracer import TracerSettings, render_slab
@@ -54,7 +54,8 @@ def measure(radiance, stderr, scene: SlabScene, registration: Registration):
     contours = extract_contours(radiance, contour_levels(peak), registration, scene.pixel_pitch_mm,
                                 smoothing_px=1.5, variance=stderr**2)
     shapes = [describe_contour(c) for c in contours if c.reliable]
-    return measurement_score(shapes), contours
+    trough = back_trough(radiance, registration, scene.pixel_pitch_mm, stderr**2)
+    return measurement_score(shapes), trough, contours
 
 
 def run(photons: int, shape: tuple[int, int], seed: int = 1) -> dict:
@@ -67,7 +68,7 @@ def run(photons: int, shape: tuple[int, int], seed: int = 1) -> dict:
                 started = time.perf_counter()
                 render = render_slab(scene, Medium(s, a, parse_phase(spec)),
                                      TracerSettings(photons=photons, seed=seed))
-                dimple, _ = measure(render.radiance, render.stderr, scene, truth)
+                dimple, trough, _ = measure(render.radiance, render.stderr, scene, truth)
                 try:
                     reg = register(render.radiance, variance=render.stderr**2)
                     entry_error = float(np.hypot(*np.subtract(reg.entry_px, scene.entry_px)))
@@ -78,17 +79,18 @@ def run(photons: int, shape: tuple[int, int], seed: int = 1) -> dict:
                     entry_error = angle_error = entry_sigma = float("nan")
                     print(f"  registration failed: {err}")
                 cases.append({"medium": medium_name, "phase": spec, "label": label,
-                              "dimple_depth": dimple, "entry_error_px": entry_error,
+                              "dimple_depth": dimple, "back_trough": trough,
+                              "entry_error_px": entry_error,
                               "entry_sigma_px": entry_sigma, "direction_error_deg": angle_error,
                               "seconds": time.perf_counter() - started})
-                print(f"{medium_name:5s} {spec:26s} {label:8s} dimple {dimple:.4f} "
+                print(f"{medium_name:5s} {spec:26s} {label:8s} dimple {dimple:.4f} trough {trough:.4f} "
                       f"entry err {entry_error:.2f} px (sigma {entry_sigma:.2f}) dir err {angle_error:.2f} deg")
     return {"photons": photons, "image_shape": list(shape), "pixel_pitch_mm": 0.1, "cases": cases}
 
 
-def choose_rule(cases: list[dict]) -> dict:
-    tear = np.array([c["dimple_depth"] for c in cases if c["label"] == "teardrop"])
-    apple = np.array([c["dimple_depth"] for c in cases if c["label"] == "apple"])
+def choose_rule(cases: list[dict], key: str = "dimple_depth") -> dict:
+    tear = np.array([c[key] for c in cases if c["label"] == "teardrop"])
+    apple = np.array([c[key] for c in cases if c["label"] == "apple"])
     tear, apple = tear[np.isfinite(tear)], apple[np.isfinite(apple)]
     if tear.max() < apple.min():
         threshold = 0.5 * (tear.max() + apple.min())
@@ -99,9 +101,9 @@ def choose_rule(cases: list[dict]) -> dict:
         scores = [0.5 * (np.mean(tear <= t) + np.mean(apple > t)) for t in candidates]
         threshold = float(candidates[int(np.argmax(scores))])
         scale = 0.01
-    correct = [(c["dimple_depth"] > threshold) == (c["label"] == "apple") for c in cases
-               if math.isfinite(c["dimple_depth"])]
-    return {"dimple_threshold": float(threshold), "dimple_scale": float(scale),
+    correct = [(c[key] > threshold) == (c["label"] == "apple") for c in cases if math.isfinite(c[key])]
+    name = key.split("_")[0]
+    return {f"{name}_threshold": float(threshold), f"{name}_scale": float(scale),
             "accuracy": float(np.mean(correct)), "n_cases": len(correct)}
 
 
@@ -112,6 +114,7 @@ def main(argv=None) -> int:
     photons, shape = (150_000, (96, 96)) if args.quick else (600_000, (128, 128))
     result = run(photons, shape)
     result["rule"] = choose_rule(result["cases"])
+    result["trough_rule"] = choose_rule(result["cases"], key="back_trough")
     entry = np.array([c["entry_error_px"] for c in result["cases"]])
     result["registration"] = {
         "entry_error_px_median": float(np.nanmedian(entry)),
@@ -121,7 +124,8 @@ def main(argv=None) -> int:
     }
     OUTPUT.parent.mkdir(parents=True, exist_ok=True)
     OUTPUT.write_text(json.dumps(result, indent=1) + "\n")
-    print(json.dumps({"rule": result["rule"], "registration": result["registration"]}, indent=1))
+    print(json.dumps({"rule": result["rule"], "trough_rule": result["trough_rule"],
+                      "registration": result["registration"]}, indent=1))
     return 0
 
 

@@ -74,3 +74,20 @@ def test_contour_cut_by_the_border_is_flagged():
     contours = extract_contours(image, np.array([0.3, 0.9, 1.0]), REG, 0.1, smoothing_px=0.0)
     assert contours[0].touches_border and not contours[1].touches_border
     assert classify_contours(contours[:1]).shape_class == "unknown"
+
+
+def test_back_trough_finds_the_apple_and_not_the_egg():
+    from acquisition.shape import back_trough
+
+    dx, dy = _grid()
+    r = np.hypot(dx, dy)
+    phi = np.arctan2(dy, dx)
+    egg = np.exp(-np.hypot(dx / np.where(dx > 0, 18.0, 11.0), dy / 12.0) ** 2)
+    notch = 1.0 - 0.35 * np.exp(-((np.abs(phi) - math.pi) / 0.35) ** 2)
+    apple = np.exp(-(r / (15.0 * notch)) ** 2)
+    assert back_trough(egg, REG, 0.1) == 0.0
+    assert back_trough(apple, REG, 0.1) > 0.05
+    # with noise: a trough below 4 noise sigmas does not count
+    assert back_trough(apple, REG, 0.1, variance=np.full(apple.shape, 1.0)) == 0.0
+    banded = np.floor(np.log(apple + 1e-6) / 0.4).clip(-8, 0) + 8
+    assert back_trough(banded, REG, 0.1, banded=True) >= 1.0
