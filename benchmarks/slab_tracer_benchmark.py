@@ -24,7 +24,8 @@ reference's relative standard error over the glow, from its 16 batches), and
 both are reported. Seconds are the renderers' own timers
 (``SlabRender.seconds``, ``VolpathRender.seconds``: the trace or the
 ``mi.render`` calls, without scene set-up), after one warm-up render of each
-so that neither pays for kernel compilation. The machine is shared: other
+so that neither pays for kernel compilation; the tracer and volpath runs are
+interleaved in a shuffled order. The machine is shared: other
 work may run at the same time, so single timings are noisy; medians of
 repeats are quoted.
 
@@ -195,7 +196,7 @@ def _median_rows(runs: list[dict], key: str) -> list[dict]:
     for budget in sorted({r[key] for r in runs}):
         group = [r for r in runs if r[key] == budget]
         row = {key: budget, "repeats": len(group)}
-        for field in ("seconds", "error", "error_raw", "events_per_second"):
+        for field in ("seconds", "error", "error_raw", "events_per_second", "load_1min"):
             values = [r[field] for r in group if field in r]
             if values:
                 row[field] = float(np.median(values))
@@ -203,34 +204,47 @@ def _median_rows(runs: list[dict], key: str) -> list[dict]:
     return rows
 
 
-def tracer_series(scene, medium, budgets, repeats, reference, log) -> list[dict]:
-    """RMS error and seconds of the tracer at each photon budget, ``repeats`` seeds each."""
-    mask = glow_mask(reference.radiance)
-    runs = []
-    for photons in budgets:
-        for repeat in range(repeats):
-            result = render_slab(scene, medium, TracerSettings(photons=photons, seed=1000 + repeat))
-            error = rms_relative_error(result.radiance, reference.radiance, reference.stderr, mask)
-            runs.append({"photons": photons, "seed": 1000 + repeat, "seconds": result.seconds,
-                         "error": error["corrected"], "error_raw": error["raw"],
-                         "events": result.events, "events_per_second": result.events_per_second})
-            log(f"tracer  {photons:>9} photons  {result.seconds:8.3f} s  error {error['corrected']:.4f}"
-                f"  {result.events_per_second / 1e6:.2f} M events/s")
-    return runs
+def _one_tracer_run(scene, medium, photons, seed, reference, mask) -> dict:
+    result = render_slab(scene, medium, TracerSettings(photons=photons, seed=seed))
+    error = rms_relative_error(result.radiance, reference.radiance, reference.stderr, mask)
+    return {"method": "tracer", "photons": photons, "seed": seed, "seconds": result.seconds,
+            "error": error["corrected"], "error_raw": error["raw"], "events": result.events,
+            "events_per_second": result.events_per_second, "load_1min": os.getloadavg()[0]}
 
 
-def volpath_series(scene, medium, budgets, repeats, reference, log) -> list[dict]:
-    """RMS error and seconds of volpath at each spp, ``repeats`` seeds each."""
+def _one_volpath_run(scene, medium, spp, seed, reference, mask) -> dict:
+    result = render_volpath(scene, medium, VolpathSettings(spp=spp, batches=2, seed=seed))
+    error = rms_relative_error(result.radiance, reference.radiance, reference.stderr, mask)
+    return {"method": "volpath", "spp": spp, "seed": seed, "seconds": result.seconds,
+            "error": error["corrected"], "error_raw": error["raw"], "load_1min": os.getloadavg()[0]}
+
+
+def interleaved_series(scene, medium, tracer_budgets, volpath_budgets, repeats, reference,
+                       log) -> tuple[list[dict], list[dict]]:
+    """Tracer and volpath runs at every budget, ``repeats`` seeds each, in a shuffled order.
+
+    The order of all (method, budget, seed) runs is shuffled with a fixed seed,
+    so that whatever else the shared machine is doing slows both methods alike
+    instead of one whole series.
+    """
     mask = glow_mask(reference.radiance)
-    runs = []
-    for spp in budgets:
-        for repeat in range(repeats):
-            result = render_volpath(scene, medium, VolpathSettings(spp=spp, batches=2, seed=1000 + repeat))
-            error = rms_relative_error(result.radiance, reference.radiance, reference.stderr, mask)
-            runs.append({"spp": spp, "seed": 1000 + repeat, "seconds": result.seconds,
-                         "error": error["corrected"], "error_raw": error["raw"]})
-            log(f"volpath {spp:>9} spp      {result.seconds:8.3f} s  error {error['corrected']:.4f}")
-    return runs
+    jobs = [("tracer", n, 1000 + r) for n in tracer_budgets for r in range(repeats)]
+    jobs += [("volpath", n, 1000 + r) for n in volpath_budgets for r in range(repeats)]
+    order = np.random.default_rng(20131101).permutation(len(jobs))
+    tracer_runs, volpath_runs = [], []
+    for index in order:
+        method, budget, seed = jobs[index]
+        if method == "tracer":
+            run = _one_tracer_run(scene, medium, budget, seed, reference, mask)
+            tracer_runs.append(run)
+            log(f"tracer  {budget:>9} photons  {run['seconds']:8.3f} s  error {run['error']:.4f}"
+                f"  {run['events_per_second'] / 1e6:.2f} M events/s  load {run['load_1min']:.1f}")
+        else:
+            run = _one_volpath_run(scene, medium, budget, seed, reference, mask)
+            volpath_runs.append(run)
+            log(f"volpath {budget:>9} spp      {run['seconds']:8.3f} s  error {run['error']:.4f}"
+                f"  load {run['load_1min']:.1f}")
+    return tracer_runs, volpath_runs
 
 
 #: Error levels of the equal-error table.
@@ -268,12 +282,18 @@ def soap_time_to_target(scene, medium, budgets, reference, log) -> dict:
         error = rms_relative_error(result.radiance, reference.radiance, reference.stderr, mask)
         own = float(np.sqrt(np.mean((result.stderr[mask] / reference.radiance[mask]) ** 2)))
         runs.append({"photons": photons, "seconds": result.seconds, "error": error["corrected"],
-                     "error_raw": error["raw"], "error_own_stderr": own,
-                     "events_per_second": result.events_per_second})
+                     "error_raw": error["raw"], "error_own_stderr": own, "events": result.events,
+                     "events_per_second": result.events_per_second, "load_1min": os.getloadavg()[0]})
         log(f"soap    {photons:>9} photons  {result.seconds:8.3f} s  error {error['corrected']:.4f}"
             f" (own stderr {own:.4f})  {result.events_per_second / 1e6:.2f} M events/s")
     model = fit_cost_model(runs, runs, "photons")
+    photons = model.budget_at(TARGET_ERROR)
+    events_per_photon = float(np.median([r["events"] / r["photons"] for r in runs]))
+    rates = [r["events_per_second"] for r in runs if r["photons"] in model.budgets]  # no overheads
     return {"runs": runs, "model": asdict(model),
+            "events_per_photon": events_per_photon,
+            "seconds_to_target_fastest_rate": photons * events_per_photon / max(rates),
+            "seconds_to_target_slowest_rate": photons * events_per_photon / min(rates),
             "seconds_to_target_model": model.seconds_at(TARGET_ERROR),
             "photons_to_target_model": model.budget_at(TARGET_ERROR),
             "seconds_to_target_measured": interpolated_seconds(runs, TARGET_ERROR),
@@ -334,8 +354,10 @@ def write_markdown(path: Path, data: dict) -> None:
         f" (sha256 `{p['slab_tracer_sha256']}`), tracer defaults `estimator={p['tracer_defaults'].get('estimator', 'n/a')}`; "
         f"backend `{p['backend']}`, {p['cores']} cores ({p['cpu']}), Mitsuba {p['mitsuba']}, Dr.Jit {p['drjit']}.",
         "",
-        "**The machine is shared and noisy**: other jobs ran during the measurement, so single timings can be",
-        "off by a factor of two; the medians of repeats and the ratios measured in this one run are what to quote.",
+        "**The machine is shared and noisy**: other jobs ran during the measurement (the 1-minute load average,",
+        "recorded after every run, is in the tables; 2 means this benchmark alone), so single timings can be off",
+        "by a factor of two. The tracer and volpath runs were interleaved in a shuffled order so that load hits",
+        "both alike; the medians of repeats and the ratios measured in this one run are what to quote.",
         "Seconds are the renderers' own timers (trace or `mi.render` calls, after a warm-up render of each; no",
         "kernel compilation, no scene set-up). Errors are RMS relative errors over the glow (reference pixels above",
         f"{GLOW_FRACTION:.0%} of the reference maximum) against a high-photon tracer reference, with the",
@@ -352,15 +374,15 @@ def write_markdown(path: Path, data: dict) -> None:
         f"error over the glow {im['reference_error']:.4f}. volpath renders the same Gaussian beam (a textured "
         "`spot`, `renderer/mitsuba_slab.py`), so the whole glow is compared.",
         "",
-        "| method | budget | seconds (median) | RMS rel. error (median) | raw error | M events/s |",
-        "|---|---:|---:|---:|---:|---:|",
+        "| method | budget | seconds (median) | RMS rel. error (median) | raw error | M events/s | load |",
+        "|---|---:|---:|---:|---:|---:|---:|",
     ]
     for r in im["tracer_rows"]:
         lines.append(f"| tracer | {r['photons']:,} photons | {_fmt_s(r['seconds'])} | {r['error']:.4f} | "
-                     f"{r['error_raw']:.4f} | {r['events_per_second'] / 1e6:.2f} |")
+                     f"{r['error_raw']:.4f} | {r['events_per_second'] / 1e6:.2f} | {r['load_1min']:.1f} |")
     for r in im["volpath_rows"]:
         lines.append(f"| volpath | {r['spp']:,} spp | {_fmt_s(r['seconds'])} | {r['error']:.4f} | "
-                     f"{r['error_raw']:.4f} | |")
+                     f"{r['error_raw']:.4f} | | {r['load_1min']:.1f} |")
     tm, vm = im["tracer_model"], im["volpath_model"]
     lines += [
         "",
@@ -395,12 +417,12 @@ def write_markdown(path: Path, data: dict) -> None:
         f"sigma_a 0.01 per mm, `hg:0.5`. Glow = {soap['glow_pixels']} pixels; reference "
         f"{soap['reference_photons']:,} photons (own error {soap['reference_error']:.4f}). One seed per budget.",
         "",
-        "| photons | seconds | RMS rel. error | raw error | error from own stderr | M events/s |",
-        "|---:|---:|---:|---:|---:|---:|",
+        "| photons | seconds | RMS rel. error | raw error | error from own stderr | M events/s | load |",
+        "|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in soap["runs"]:
         lines.append(f"| {r['photons']:,} | {_fmt_s(r['seconds'])} | {r['error']:.4f} | {r['error_raw']:.4f} | "
-                     f"{r['error_own_stderr']:.4f} | {r['events_per_second'] / 1e6:.2f} |")
+                     f"{r['error_own_stderr']:.4f} | {r['events_per_second'] / 1e6:.2f} | {r['load_1min']:.1f} |")
     sm = soap["model"]
     measured = soap["seconds_to_target_measured"]
     lines += [
@@ -410,6 +432,10 @@ def write_markdown(path: Path, data: dict) -> None:
         f"free slope {sm['slope']:.2f}; seconds = {sm['t0_s']:.3g} + {sm['c_s'] * 1e6:.3g} per million photons)"
         + (f"; interpolated between the runs: {_fmt_s(measured)} s." if measured is not None
            else "; no run reached 2 %, so this is an extrapolation."),
+        "",
+        f"The photon count is the robust number. At {soap['events_per_photon']:.0f} scattering events per photon, "
+        f"the fastest and slowest event rates seen in this run (budgets of the error fit) put 2 % at "
+        f"{_fmt_s(soap['seconds_to_target_fastest_rate'])} to {_fmt_s(soap['seconds_to_target_slowest_rate'])} s.",
         "",
     ]
     path.write_text("\n".join(lines))
@@ -428,9 +454,10 @@ def plot(path: Path, data: dict) -> None:
         ax.loglog([r["seconds"] for r in runs], [r["error"] for r in runs], ".", color=colour, alpha=0.35)
         ax.loglog([r["seconds"] for r in rows], [r["error"] for r in rows], "o-", color=colour,
                   label=f"{name} (median of {data['provenance']['repeats']})")
-    errors = np.geomspace(min(ERROR_LEVELS), max(r["error"] for r in im["volpath_rows"]), 50)
-    for key, colour in (("tracer_model", "C0"), ("volpath_model", "C3")):
+    for key, rows, colour in (("tracer_model", im["tracer_rows"], "C0"),
+                              ("volpath_model", im["volpath_rows"], "C3")):
         model = CostModel(**im[key])
+        errors = np.geomspace(min(ERROR_LEVELS), min(1.0, max(r["error"] for r in rows)), 50)
         ax.loglog([model.seconds_at(e) for e in errors], errors, "--", color=colour, lw=0.8, alpha=0.7)
     ax.set_xlabel("seconds")
     ax.set_ylabel("RMS relative error in the glow")
@@ -464,7 +491,15 @@ def main(argv=None) -> int:
     parser.add_argument("--repeats", type=int, default=3, help="seeds per budget (default 3)")
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results",
                         help="output folder (default benchmarks/results)")
+    parser.add_argument("--from-json", type=Path, default=None,
+                        help="rewrite the table and the plot from an earlier run's slab_tracer.json")
     args = parser.parse_args(argv)
+    if args.from_json is not None:
+        data = json.loads(args.from_json.read_text())
+        args.out.mkdir(parents=True, exist_ok=True)
+        write_markdown(args.out / "slab_tracer.md", data)
+        plot(args.out / "slab_tracer.png", data)
+        return 0
     if args.repeats < 1:
         parser.error("`--repeats` must be >= 1")
     if select_backend().name == "numpy":
@@ -486,10 +521,9 @@ def main(argv=None) -> int:
                             TracerSettings(photons=plan["reference_photons"], seed=7))
     log(f"index-matched reference: {reference.photons} photons in {reference.seconds:.1f} s")
     mask = glow_mask(reference.radiance)
-    tracer_runs = tracer_series(INDEX_MATCHED_SCENE, INDEX_MATCHED_MEDIUM, plan["tracer_photons"],
-                                args.repeats, reference, log)
-    volpath_runs = volpath_series(INDEX_MATCHED_SCENE, INDEX_MATCHED_MEDIUM, plan["volpath_spp"],
-                                  args.repeats, reference, log)
+    tracer_runs, volpath_runs = interleaved_series(INDEX_MATCHED_SCENE, INDEX_MATCHED_MEDIUM,
+                                                   plan["tracer_photons"], plan["volpath_spp"],
+                                                   args.repeats, reference, log)
     tracer_rows = _median_rows(tracer_runs, "photons")
     volpath_rows = _median_rows(volpath_runs, "spp")
     tracer_model = fit_cost_model(tracer_runs, tracer_rows, "photons")
