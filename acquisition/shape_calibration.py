@@ -88,7 +88,7 @@ def run(photons: int, shape: tuple[int, int], seed: int = 1) -> dict:
     return {"photons": photons, "image_shape": list(shape), "pixel_pitch_mm": 0.1, "cases": cases}
 
 
-def choose_rule(cases: list[dict], key: str = "dimple_depth") -> dict:
+def choose_rule(cases: list[dict], key: str = "dimple_depth", prefix: str = "dimple") -> dict:
     tear = np.array([c[key] for c in cases if c["label"] == "teardrop"])
     apple = np.array([c[key] for c in cases if c["label"] == "apple"])
     tear, apple = tear[np.isfinite(tear)], apple[np.isfinite(apple)]
@@ -102,9 +102,12 @@ def choose_rule(cases: list[dict], key: str = "dimple_depth") -> dict:
         threshold = float(candidates[int(np.argmax(scores))])
         scale = 0.01
     correct = [(c[key] > threshold) == (c["label"] == "apple") for c in cases if math.isfinite(c[key])]
-    name = key.split("_")[0]
-    return {f"{name}_threshold": float(threshold), f"{name}_scale": float(scale),
-            "accuracy": float(np.mean(correct)), "n_cases": len(correct)}
+    apple_called = [c[key] > threshold for c in cases if math.isfinite(c[key]) and c["label"] == "apple"]
+    tear_called = [c[key] > threshold for c in cases if math.isfinite(c[key]) and c["label"] == "teardrop"]
+    return {f"{prefix}_threshold": float(threshold), f"{prefix}_scale": float(scale),
+            "accuracy": float(np.mean(correct)), "n_cases": len(correct),
+            "vmf_forward_called_apple": float(np.mean(apple_called)) if apple_called else None,
+            "hg_forward_called_apple": float(np.mean(tear_called)) if tear_called else None}
 
 
 def main(argv=None) -> int:
@@ -114,7 +117,7 @@ def main(argv=None) -> int:
     photons, shape = (150_000, (96, 96)) if args.quick else (600_000, (128, 128))
     result = run(photons, shape)
     result["rule"] = choose_rule(result["cases"])
-    result["trough_rule"] = choose_rule(result["cases"], key="back_trough")
+    result["trough_rule"] = choose_rule(result["cases"], key="back_trough", prefix="trough")
     entry = np.array([c["entry_error_px"] for c in result["cases"]])
     result["registration"] = {
         "entry_error_px_median": float(np.nanmedian(entry)),

@@ -30,6 +30,7 @@ def add_parser(sub) -> None:
     parser.add_argument("--posterior", action="store_true",
                         help="sample the winner's posterior with emcee (68 %% / 95 %% intervals)")
     parser.add_argument("--json", metavar="FIT.json", help="write the fit report as JSON")
+    parser.add_argument("--report", metavar="FIT.html", help="write the self-contained HTML report")
 
 
 def run(args) -> int:
@@ -50,9 +51,10 @@ def run(args) -> int:
         raise InputError(f"{Path(args.photo).with_suffix('.json').name} gives no `medium`: "
                          "add --fit-medium to fit sigma_s and sigma_a")
     try:
-        shape = measure_contours(measurement).shape_class
+        contour_report = measure_contours(measurement)
+        shape = contour_report.shape_class
     except ValueError:
-        shape = None
+        contour_report, shape = None, None
 
     def progress(info):
         print(f"\rfit {info['family']:8s} {info['stage']:6s} render {info['nfev']:3d}  "
@@ -63,6 +65,7 @@ def run(args) -> int:
     report = fit_families(measurement, names, fit_medium=args.fit_medium, settings=settings,
                           shape_class=shape, progress=progress)
     print(file=sys.stderr)
+    post = None
     if args.posterior:
         from fitting.optimise import FitResult
         from fitting.posterior import sample_posterior
@@ -82,6 +85,14 @@ def run(args) -> int:
         report.timings["posterior_seconds"] = post.seconds
     if args.json:
         Path(args.json).write_text(report.to_json() + "\n")
+    if args.report:
+        if contour_report is None:
+            raise InputError("--report needs contours, and this photo has none (see `slabfit contours`)")
+        from slabfit.report import write_fit_report
+
+        write_fit_report(args.report, measurement, contour_report, report, post,
+                         render_photons=16 * args.photons)
+        print(f"wrote {args.report}")
     best = report.best
     print(f"best: {best['family']}  {best['phase']}  C-bar {best['mean_cosine']:.4f}  "
           f"D_C {best['D_C']:.4f}  C-bar^2 {best['C2']:.4f}")

@@ -28,8 +28,8 @@ def plot_polar(phases: Sequence[PhaseFunction], path, scale: str = "log",
     ----------
     phases : sequence of PhaseFunction
         Drawn in order, labelled with their text form and C-bar.
-    path : path-like
-        Output image (PNG, SVG, PDF, by extension).
+    path : path-like or file-like
+        Output image (PNG, SVG, PDF, by extension; PNG for a file object).
     scale : {"linear", "log"}
         Radius proportional to p(theta), or to log10 p(theta) relative to the
         smallest value shown (sharp lobes are easier to compare in "log").
@@ -58,8 +58,7 @@ def plot_polar(phases: Sequence[PhaseFunction], path, scale: str = "log",
     ax.set_title(title or ("phase functions, radius " + ("log10 p" if floor is not None else "p")))
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.05), fontsize=8, frameon=False)
     fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=120, format="png" if not isinstance(path, (str, Path)) else None)
     plt.close(fig)
     return path
 
@@ -102,7 +101,6 @@ def plot_contours(measurement, report, path, title: str | None = None) -> Path:
     ax.set_xlabel("x (grid px)")
     ax.set_ylabel("y (grid px)")
     fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, format="png" if not isinstance(path, (str, Path)) else None)
     plt.close(fig)
     return path

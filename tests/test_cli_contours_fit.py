@@ -98,3 +98,18 @@ def test_posterior_reports_intervals_and_chain_diagnostics():
     assert post.effective_samples > 50
     assert np.isfinite(post.verified_log_likelihood)
     assert Posterior.from_json(post.to_json()) == post
+
+
+def test_fit_report_is_one_self_contained_html_file(tmp_path):
+    import re
+
+    out = tmp_path / "fit.html"
+    assert main(["fit", str(SAMPLES / "soap_hg.dng"), "--family", "hg", "--photons", "3000",
+                 "--evaluations", "5", "--posterior", "--report", str(out)]) == 0
+    text = out.read_text()
+    sections = re.findall(r"<h2>(.*?)</h2>", text)
+    for name in ("Input", "Contours", "Best fit", "Families", "Posterior", "Phase functions",
+                 "Appearance space", "Timings", "What the forward model skipped"):
+        assert name in sections
+    assert text.count('src="data:image/png;base64,') >= 7
+    assert not re.search(r'(src|href)="(https?:)?//', text)  # opens without a network
