@@ -15,7 +15,7 @@ test-full:
 sample:
 	mkdir -p out
 	.venv/bin/slabfit contours samples/soap_hg.dng --json out/soap_hg.contours.json --png out/soap_hg.contours.png
-	.venv/bin/slabfit fit samples/soap_hg.dng --family hg,vmf --json out/soap_hg.fit.json
+	.venv/bin/slabfit fit samples/soap_hg.dng --family hg,vmf --photons 10000 --evaluations 20 --posterior --json out/soap_hg.fit.json --report out/soap_hg.fit.html
 
 # Regenerate the bundled sample acquisitions and samples/README.md (a few minutes on 2 cores).
 samples:
