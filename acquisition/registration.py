@@ -222,13 +222,13 @@ def register(image: np.ndarray, variance: np.ndarray | None = None, mask: np.nda
 
 
 def _noise_level(image, variance, valid):
+    """Noise standard deviation: from ``variance`` when given, else from pixel differences (MAD)."""
     if variance is not None:
         return float(np.sqrt(np.median(np.asarray(variance)[valid])))
-    # robust: median absolute deviation of the darkest half, from pixel differences
     diff = np.diff(image, axis=1)[valid[:, 1:] & valid[:, :-1]]
-    dark = diff[np.abs(diff) <= np.percentile(np.abs(diff), 50)] if diff.size else diff
     mad = np.median(np.abs(diff)) if diff.size else 0.0
-    return float(max(1.4826 * mad / math.sqrt(2.0), 1e-12 * max(np.abs(image).max(), 1.0), dark.std() * 0.0))
+    # a difference of two pixels has sqrt(2) times the noise of one
+    return float(max(1.4826 * mad / math.sqrt(2.0), 1e-12 * max(np.abs(image).max(), 1.0)))
 
 
 def _line_profile(image, cx, cy, c, s, t):

@@ -5,7 +5,6 @@ from __future__ import annotations
 from slabfit.errors import InputError
 
 import argparse
-import json
 from pathlib import Path
 
 EXAMPLES = """examples:
@@ -47,6 +46,3 @@ def run(args) -> int:
         print(f"  warning: {warning}")
     return 0
 
-
-def dumps_summary(report) -> str:
-    return json.dumps({"shape_class": report.shape_class, "confidence": report.confidence})

@@ -61,13 +61,13 @@ def test_raw_signal_is_proportional_to_the_render_within_the_noise(acquisition, 
     acq, path = acquisition
     m = load_measurement(path)
     sensor = acq.sensor
-    exposure = acq.to_dict()["exposure_e_mm2_sr"] if hasattr(acq, "to_dict") else None
+    exposure = acq.metadata["exposure_e_mm2_sr"]
     cells = smooth_render.radiance.reshape(64, 2, 64, 2).mean(axis=(1, 3))
     use = m.valid & (cells > 0.05 * cells.max())
     ratio = m.signal[use] / cells[use]
     scale = np.median(ratio)
-    if exposure is not None:  # green-equivalent DN per unit radiance = gain * exposure
-        assert scale == pytest.approx(sensor.gain_dn_per_electron * exposure, rel=0.02)
+    # green-equivalent DN per unit radiance = gain * exposure (green response 1 at 532 nm)
+    assert scale == pytest.approx(sensor.gain_dn_per_electron * exposure, rel=0.02)
     z = (m.signal[use] - scale * cells[use]) / np.sqrt(m.variance[use])
     assert abs(np.mean(z)) < 0.2 and np.mean(z**2) < 2.0
 
