@@ -25,11 +25,11 @@ family's log-likelihood around the optimum):
 4. **forward-model error**: the surrogate holds one realisation of the
    render noise, whose optimum is off the noise-free one by more than the
    data's own precision when the data are very informative. A second
-   realisation (new seed) is rendered along the axes through the optimum;
-   the shift of the parabola vertices, divided by sqrt(2), is the Monte Carlo
-   standard deviation of the optimum per axis, and every sample is
-   convolved with it (Gaussian, in unit-box coordinates). Without this step
-   the intervals would be false precision;
+   realisation is rendered along the axes through the optimum, in
+   ``MC_SEEDS + 1`` independent realisations (seeds); the standard deviation
+   of their parabola vertices is the Monte Carlo error of the optimum per
+   axis, and every sample is convolved with it (Gaussian, in unit-box
+   coordinates). Without this step the intervals would be false precision;
 5. **derived quantities**: C-bar, D_C and C-bar^2 of every (thinned) sample;
    68 % and 95 % central intervals of parameters and functionals;
 6. **verification**: a fresh render (new seed, 4x photons) at the posterior
@@ -62,6 +62,9 @@ __all__ = ["Posterior", "sample_posterior", "BOX_LOG_L_DROP"]
 
 #: The design box reaches about this far below the maximum log-likelihood along each axis.
 BOX_LOG_L_DROP = 30.0
+
+#: Extra noise realisations (seeds) for the forward-model error of the optimum.
+MC_SEEDS = 3
 
 
 @dataclass
@@ -209,25 +212,23 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
         scale = np.where(grow, np.minimum(2.0 * scale, 0.5), scale)
         notes.append(f"design box enlarged along {[family.names[i] for i in np.where(grow)[0]]}")
 
-    # forward-model (Monte Carlo) error of the optimum, from a second noise realisation
-    mc_sigma = np.zeros(dim)
-    other_seed = settings.seed + 7919
-
+    # forward-model (Monte Carlo) error of the optimum: the parabola vertex along each
+    # axis in MC_SEEDS + 1 independent noise realisations; their spread is the error
     def vertex(fm, f0_, fp, h):
         curv = fp + fm - 2.0 * f0_
         return 0.0 if curv >= 0 else 0.5 * h * (fm - fp) / curv
 
-    g0 = log_l(x0, other_seed)
-    for i in range(dim):
-        h = 0.5 * scale[i]
-        step = np.zeros(dim)
-        step[i] = h
-        lo, hi = np.clip(x0 - step, 1e-6, 1 - 1e-6), np.clip(x0 + step, 1e-6, 1 - 1e-6)
-        a = vertex(float(surrogate(((lo - box_lo) / span)[None])[0]),
-                   float(surrogate(((x0 - box_lo) / span)[None])[0]),
-                   float(surrogate(((hi - box_lo) / span)[None])[0]), h)
-        b = vertex(log_l(lo, other_seed), g0, log_l(hi, other_seed), h)
-        mc_sigma[i] = abs(a - b) / math.sqrt(2.0)
+    vertices = np.zeros((MC_SEEDS + 1, dim))
+    for k in range(MC_SEEDS + 1):
+        seed_k = settings.seed + 7919 * k
+        centre = log_l(x0, seed_k)
+        for i in range(dim):
+            h = 0.5 * scale[i]
+            step = np.zeros(dim)
+            step[i] = h
+            lo, hi = np.clip(x0 - step, 1e-6, 1 - 1e-6), np.clip(x0 + step, 1e-6, 1 - 1e-6)
+            vertices[k, i] = vertex(log_l(lo, seed_k), centre, log_l(hi, seed_k), h)
+    mc_sigma = vertices.std(axis=0, ddof=1)
     chain = np.clip(chain + rng.normal(size=chain.shape) * mc_sigma, 1e-9, 1 - 1e-9)
     notes.append("forward-model error (unit box) per axis: "
                  + ", ".join(f"{n} {v:.2g}" for n, v in zip(family.names, mc_sigma)))
