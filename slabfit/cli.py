@@ -193,6 +193,7 @@ def build_parser() -> argparse.ArgumentParser:
     contours_command.add_parser(sub)
     fit_command.add_parser(sub)
     design_command.add_parsers(sub)
+    design_command.add_place_parser(sub)
     return parser
 
 
@@ -292,6 +293,12 @@ def _run_design(args) -> int:
     return design_command.run_design(args)
 
 
+def _run_place(args) -> int:
+    from slabfit import design_command
+
+    return design_command.run_place(args)
+
+
 def _run_interpolate(args) -> int:
     from slabfit import design_command
 
@@ -300,7 +307,7 @@ def _run_interpolate(args) -> int:
 
 _COMMANDS = {"phase": _run_phase, "render": _run_render, "synth": _run_synth,
              "contours": _run_contours, "fit": _run_fit, "design": _run_design,
-             "interpolate": _run_interpolate}
+             "interpolate": _run_interpolate, "place": _run_place}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -53,3 +53,78 @@ def run_interpolate(args) -> int:
 
     _print(interpolate(parse_phase(args.spec_a), parse_phase(args.spec_b), args.steps), args.json)
     return 0
+
+
+def add_place_parser(sub) -> None:
+    place = sub.add_parser("place", help="place a fit or a phase function in the appearance space",
+                           formatter_class=argparse.RawDescriptionHelpFormatter,
+                           epilog="examples:\n  slabfit place 0.9*vmf:25+0.1*hg:-0.3 --png space.png\n"
+                                  "  slabfit place fit.json --json\n")
+    place.add_argument("source", help="a phase-function spec or a fit.json from `slabfit fit`")
+    place.add_argument("--png", metavar="SPACE.png", help="plot of the space with the point")
+    place.add_argument("--json", action="store_true", help="print JSON")
+
+
+def run_place(args) -> int:
+    from pathlib import Path
+
+    from analysis.placement import place
+    from renderer.phase import parse_phase
+
+    source = Path(args.source)
+    intervals = None
+    if source.suffix.lower() == ".json" and source.is_file():
+        try:
+            best = json.loads(source.read_text())["best"]
+        except (ValueError, KeyError):
+            raise InputError(f"{source.name}: not a fit report from `slabfit fit --json`") from None
+        phase = parse_phase(best["phase"])
+        intervals = {k: best.get(k) for k in ("interval68", "interval95") if best.get(k)}
+    else:
+        phase = parse_phase(args.source)
+    placement = place(phase)
+    result = placement.to_dict()
+    if intervals:
+        result["posterior_intervals"] = intervals
+    if args.png:
+        _plot_space(placement, phase, args.png)
+    if args.json:
+        print(json.dumps(result))
+        return 0
+    p = placement.point
+    print(f"{phase.to_spec()}: C-bar^2 {p.C2:.4f}, D_C {p.D_C:.4f}")
+    if intervals and "interval95" in intervals:
+        lo, hi = intervals["interval95"]["C2"]
+        dlo, dhi = intervals["interval95"]["D_C"]
+        print(f"  95 %: C-bar^2 [{lo:.4f}, {hi:.4f}], D_C [{dlo:.4f}, {dhi:.4f}]")
+    print("  reachable by: " + ", ".join(placement.reachable_families))
+    print("  nearest study phase functions: " + "; ".join(
+        f"{n['phase']} ({n['distance']:.3f})" for n in placement.neighbours))
+    return 0
+
+
+def _plot_space(placement, phase, path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from analysis.phase_function_set import study_phase_functions
+    from renderer.phase import Mixture, VonMisesFisher
+
+    members = study_phase_functions()
+    vmf_forward = [isinstance(m.first if isinstance(m, Mixture) else m, VonMisesFisher) for m in members]
+    fig, ax = plt.subplots(figsize=(6.4, 5.2))
+    for flag, colour, label in ((False, "tab:blue", "HG-forward"), (True, "tab:red", "vMF-forward")):
+        sel = [m for m, v in zip(members, vmf_forward) if v == flag]
+        ax.plot([m.D_C for m in sel], [m.C2 for m in sel], ".", ms=4, color=colour, alpha=0.5,
+                label=f"study set, {label} ({len(sel)})")
+    for n in placement.neighbours:
+        ax.plot(n["D_C"], n["C2"], "o", mfc="none", mec="k", ms=8)
+    ax.plot(placement.point.D_C, placement.point.C2, "*", ms=16, color="gold", mec="k", label=phase.to_spec()[:40])
+    ax.set_xlabel("D_C = 1 / sqrt(1 - M_C)  (sharpness, Eq. 9)")
+    ax.set_ylabel("C-bar^2  (diffusion, Sec. 7.1)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
