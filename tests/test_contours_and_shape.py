@@ -19,6 +19,17 @@ def _grid(n=128):
     return xx - REG.entry_px[0], yy - REG.entry_px[1]
 
 
+def _egg_and_apple():
+    """An egg-shaped glow (a teardrop) and a glow with a notch at its back (an apple)."""
+    dx, dy = _grid()
+    r = np.hypot(dx, dy)
+    phi = np.arctan2(dy, dx)
+    egg = np.exp(-np.hypot(dx / np.where(dx > 0, 18.0, 11.0), dy / 12.0) ** 2)
+    notch = 1.0 - 0.35 * np.exp(-((np.abs(phi) - math.pi) / 0.35) ** 2)
+    apple = np.exp(-(r / (15.0 * notch)) ** 2)
+    return egg, apple
+
+
 def test_contours_of_a_gaussian_are_circles_to_a_twentieth_of_a_pixel():
     # I = exp(-r^2 / (2 s^2)): the contour at level L is the circle
     # r = s sqrt(2 ln(1/L)). Sub-pixel refinement must find it (no smoothing).
@@ -39,14 +50,7 @@ def test_contours_of_a_gaussian_are_circles_to_a_twentieth_of_a_pixel():
 
 
 def test_a_dimpled_glow_is_an_apple_and_an_egg_a_teardrop():
-    dx, dy = _grid()
-    r = np.hypot(dx, dy)
-    phi = np.arctan2(dy, dx)
-    # teardrop: an egg, longer forward than backward
-    egg = np.exp(-np.hypot(dx / np.where(dx > 0, 18.0, 11.0), dy / 12.0) ** 2)
-    # apple: a cardioid-like radius with a notch at the back (phi = pi)
-    notch = 1.0 - 0.35 * np.exp(-((np.abs(phi) - math.pi) / 0.35) ** 2)
-    apple = np.exp(-(r / (15.0 * notch)) ** 2)
+    egg, apple = _egg_and_apple()
     edges = np.array([0.1, 0.3, 0.6, 1.0])
     egg_class = classify_contours(extract_contours(egg, edges, REG, 0.1, smoothing_px=0.0))
     apple_class = classify_contours(extract_contours(apple, edges, REG, 0.1, smoothing_px=0.0))
@@ -79,12 +83,7 @@ def test_contour_cut_by_the_border_is_flagged():
 def test_back_trough_finds_the_apple_and_not_the_egg():
     from acquisition.shape import back_trough
 
-    dx, dy = _grid()
-    r = np.hypot(dx, dy)
-    phi = np.arctan2(dy, dx)
-    egg = np.exp(-np.hypot(dx / np.where(dx > 0, 18.0, 11.0), dy / 12.0) ** 2)
-    notch = 1.0 - 0.35 * np.exp(-((np.abs(phi) - math.pi) / 0.35) ** 2)
-    apple = np.exp(-(r / (15.0 * notch)) ** 2)
+    egg, apple = _egg_and_apple()
     assert back_trough(egg, REG, 0.1) == 0.0
     assert back_trough(apple, REG, 0.1) > 0.05
     # with noise: a trough below 4 noise sigmas does not count
