@@ -8,6 +8,7 @@ from analysis.kernel_learning import (
     huberized_squared_hinge,
     kernel_pca,
     learn_kernel,
+    refine_embedding,
     select_lambda,
     triplet_accuracy,
 )
@@ -45,8 +46,8 @@ def _configuration(n=20, seed=3):
 
 def test_noise_free_triplets_recover_the_configuration():
     # Measured: lambda 0.1 gives accuracy 0.91 and a Procrustes distance of
-    # 0.31 to the truth; relative constraints admit distorted solutions
-    # (Sec. 6.4's inset), so the bound is 0.35, not "near zero" (issue 8: left).
+    # 0.31 to the truth from kernel PCA alone (it keeps only the leading part
+    # of a higher-rank K); the rank-2 refinement recovers the configuration.
     x = _configuration()
     d = cdist(x, x)
     judged = simulate_responses(d, all_triplets(len(x)), inconsistency=0.0)
@@ -58,6 +59,10 @@ def test_noise_free_triplets_recover_the_configuration():
     assert energy > 0.9
     random = procrustes_distance(x, np.random.default_rng(9).normal(size=x.shape))
     assert random > 0.6  # what "no recovery" looks like
+    # the rank-2 refinement of Eq. (18) from the kernel-PCA start: measured 0.013
+    refined = refine_embedding(coords, judged, lam=1e-3)
+    assert procrustes_distance(x, refined, allow_reflection=True) < 0.05
+    assert triplet_accuracy(refined @ refined.T, judged) > 0.99
 
 
 def test_noisy_observers_reach_the_ceiling_on_held_out_triplets():
@@ -76,3 +81,6 @@ def test_noisy_observers_reach_the_ceiling_on_held_out_triplets():
     assert ceiling - 0.06 < accuracy <= ceiling + 0.02
     coords, _, _ = kernel_pca(result.gram)
     assert procrustes_distance(x, coords, allow_reflection=True) < 0.5
+    refined = refine_embedding(coords, judged[~held], lam=lam)  # measured 0.42 at 25 % flips
+    assert procrustes_distance(x, refined, allow_reflection=True) < 0.5
+    assert triplet_accuracy(refined @ refined.T, judged[held]) > ceiling - 0.06
