@@ -35,7 +35,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["KernelResult", "learn_kernel", "kernel_pca", "refine_embedding", "triplet_accuracy", "select_lambda",
+__all__ = ["KernelResult", "learn_kernel", "kernel_pca", "refine_embedding", "bootstrap_stability",
+           "triplet_accuracy", "select_lambda",
            "huberized_squared_hinge"]
 
 MARGIN = 1.0
@@ -193,3 +194,34 @@ def select_lambda(triplets, n: int, grid=(1e-4, 1e-3, 1e-2, 1e-1), folds: int = 
             acc.append(triplet_accuracy(model.gram, t[fold == f]))
         scores[float(lam)] = float(np.mean(acc))
     return max(scores, key=scores.get), scores
+
+
+def bootstrap_stability(triplets, n: int, flip_rate: float, repeats: int = 5, lam: float = 0.03,
+                        seed: int = 0) -> np.ndarray:
+    """Sec. 6.4's bootstrap: flip ``flip_rate`` of the judgements, relearn, and measure how far
+    the refined 2-D embedding moves (full Procrustes distance, reflections allowed).
+
+    Returns
+    -------
+    ndarray, shape (repeats,)
+        Distances between the embedding of the data and of each perturbed copy.
+    """
+    from analysis.procrustes import procrustes_distance
+
+    t = np.asarray(triplets, dtype=np.int64)
+    if not 0.0 <= flip_rate <= 0.5:
+        raise ValueError(f"`flip_rate` = {flip_rate} must be in [0, 0.5]")
+    rng = np.random.default_rng(seed)
+
+    def embed(tr):
+        coords, _, _ = kernel_pca(learn_kernel(tr, n, lam=lam).gram)
+        return refine_embedding(coords, tr, lam=lam)
+
+    base = embed(t)
+    out = []
+    for _ in range(int(repeats)):
+        flipped = t.copy()
+        pick = rng.random(len(t)) < flip_rate
+        flipped[pick, 1], flipped[pick, 2] = t[pick, 2], t[pick, 1]  # swap near and far
+        out.append(procrustes_distance(base, embed(flipped), allow_reflection=True))
+    return np.array(out)

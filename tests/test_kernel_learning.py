@@ -84,3 +84,15 @@ def test_noisy_observers_reach_the_ceiling_on_held_out_triplets():
     refined = refine_embedding(coords, judged[~held], lam=lam)  # measured 0.42 at 25 % flips
     assert procrustes_distance(x, refined, allow_reflection=True) < 0.5
     assert triplet_accuracy(refined @ refined.T, judged[held]) > ceiling - 0.06
+
+
+def test_bootstrap_movement_grows_with_the_flip_rate():
+    from analysis.kernel_learning import bootstrap_stability
+
+    x = _configuration()
+    judged = simulate_responses(cdist(x, x), all_triplets(len(x)), inconsistency=0.0)
+    small = bootstrap_stability(judged, len(x), 0.05, repeats=3)
+    large = bootstrap_stability(judged, len(x), 0.24, repeats=3)
+    # measured on 20 points: 0.06-0.11 at 5 % flips, 0.43-0.62 at 24 %
+    assert np.all(small < 0.15)
+    assert np.median(large) > np.median(small) + 0.2
