@@ -155,11 +155,6 @@ class ForwardModel:
         return like, render
 
 
-def _unit_to_values(family: Family, unit) -> np.ndarray:
-    unit = np.clip(np.asarray(unit, dtype=np.float64), 1e-9, 1.0 - 1e-9)
-    return family.from_unbounded(np.log(unit / (1.0 - unit)))
-
-
 def fit_family(measurement: Measurement, family: Family, settings: FitSettings | None = None,
                progress: Callable[[dict], None] | None = None) -> FitResult:
     """Best fit of ``family`` to ``measurement`` (module docstring).
@@ -177,7 +172,7 @@ def fit_family(measurement: Measurement, family: Family, settings: FitSettings |
 
     def objective_for(stage: str, photons: int):
         def objective(unit, grad):
-            values = _unit_to_values(family, unit)
+            values = family.from_unit(unit)
             if not family.feasible(values):
                 return 1e300
             like, _ = model.score(values, photons, settings.seed)
@@ -225,7 +220,7 @@ def fit_family(measurement: Measurement, family: Family, settings: FitSettings |
     status["local"] = {"code": int(code), "message": _NLOPT_MESSAGES.get(code, str(code))}
     if best["unit"] is not None and local.last_optimum_value() > best["value"]:
         x = best["unit"]
-    values = _unit_to_values(family, x)
+    values = family.from_unit(x)
     # verification with a fresh render
     like, render = model.score(values, 16 * settings.photons, settings.seed + 1000)
     phase = family.phase(values)

@@ -115,16 +115,6 @@ class Posterior:
         return cls(**json.loads(text))
 
 
-def _unit_from_values(family: Family, values) -> np.ndarray:
-    z = family.to_unbounded(values)
-    return 1.0 / (1.0 + np.exp(-z))
-
-
-def _values_from_unit(family: Family, unit) -> np.ndarray:
-    unit = np.clip(np.asarray(unit, dtype=np.float64), 1e-9, 1.0 - 1e-9)
-    return family.from_unbounded(np.log(unit / (1.0 - unit)))
-
-
 def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
                      settings: FitSettings | None = None, max_steps: int = 20_000,
                      seed: int = 0, progress: Callable[[dict], None] | None = None) -> Posterior:
@@ -134,11 +124,11 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
     model = ForwardModel(measurement, family)
     photons = 4 * settings.photons
     dim = family.dimension
-    x0 = _unit_from_values(family, [fit.parameters[n] for n in family.names])
+    x0 = family.to_unit([fit.parameters[n] for n in family.names])
     notes = []
 
     def log_l(unit, seed=settings.seed) -> float:
-        values = _values_from_unit(family, unit)
+        values = family.from_unit(unit)
         if not family.feasible(values):
             return -1e300
         like, _ = model.score(values, photons, seed)
@@ -221,7 +211,7 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
     vertices = np.zeros((MC_SEEDS + 1, dim))
     for k in range(MC_SEEDS + 1):
         seed_k = settings.seed + 7919 * k
-        centre = log_l(x0, seed_k)
+        centre = f0 if k == 0 else log_l(x0, seed_k)  # seed 0 is the main one: rendered above
         for i in range(dim):
             h = 0.5 * scale[i]
             step = np.zeros(dim)
@@ -233,7 +223,7 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
     notes.append("forward-model error (unit box) per axis: "
                  + ", ".join(f"{n} {v:.2g}" for n, v in zip(family.names, mc_sigma)))
 
-    values = np.array([_values_from_unit(family, x) for x in chain])
+    values = np.array([family.from_unit(x) for x in chain])
     derived = {name: values[:, i] for i, name in enumerate(family.names)}
     phases = [family.phase(v) for v in values]
     derived["mean_cosine"] = np.array([p.mean_cosine for p in phases])
@@ -245,7 +235,7 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
         return [float(lo), float(hi)]
 
     median_x = np.median(chain, axis=0)
-    like, _ = model.score(_values_from_unit(family, median_x), 4 * photons, settings.seed + 2000)
+    like, _ = model.score(family.from_unit(median_x), 4 * photons, settings.seed + 2000)
     tau = sampler.get_autocorr_time(tol=0)
     n_keep = min(len(chain), 2000)
     pick = rng.choice(len(chain), size=n_keep, replace=False) if len(chain) > n_keep else slice(None)

@@ -46,3 +46,10 @@ def test_unknown_family_lists_the_valid_ones():
         family("mie")
     with pytest.raises(FamilyError, match="has 3 parameters"):
         family("hg+hg").phase([0.5])
+
+
+@pytest.mark.parametrize("name", list(FAMILIES))
+def test_unit_box_coordinates_round_trip(name, rng):
+    fam = family(name)
+    for u in rng.uniform(0.01, 0.99, size=(50, fam.dimension)):
+        np.testing.assert_allclose(fam.to_unit(fam.from_unit(u)), u, rtol=1e-9)

@@ -162,6 +162,15 @@ class Family:
             raise FamilyError(f"family {self.name!r} takes {self.dimension} coordinates, got {z.shape}")
         return np.array([p.from_unbounded(x) for p, x in zip(self.parameters, z)])
 
+    def to_unit(self, values) -> np.ndarray:
+        """Natural values -> the unit box (the logistic of the unbounded coordinates)."""
+        return 1.0 / (1.0 + np.exp(-self.to_unbounded(values)))
+
+    def from_unit(self, unit) -> np.ndarray:
+        """The unit box (the optimiser's coordinates) -> natural values."""
+        unit = np.clip(np.asarray(unit, dtype=np.float64), 1e-9, 1.0 - 1e-9)
+        return self.from_unbounded(np.log(unit / (1.0 - unit)))
+
     def centre(self) -> np.ndarray:
         """A feasible interior starting point (the middle of every mapped interval)."""
         return self.from_unbounded(np.zeros(self.dimension))
