@@ -44,6 +44,7 @@ EPILOG = """examples:
 """
 
 
+from slabfit import contours_command, design_command, fit_command  # noqa: E402
 from slabfit.errors import InputError  # noqa: E402  (re-exported for the commands)
 
 
@@ -188,8 +189,6 @@ def build_parser() -> argparse.ArgumentParser:
     _phase_parser(sub)
     _render_parser(sub)
     _synth_parser(sub)
-    from slabfit import contours_command, design_command, fit_command
-
     contours_command.add_parser(sub)
     fit_command.add_parser(sub)
     design_command.add_parsers(sub)
@@ -275,39 +274,10 @@ def _run_synth(args) -> int:
     return 0
 
 
-def _run_contours(args) -> int:
-    from slabfit import contours_command
-
-    return contours_command.run(args)
-
-
-def _run_fit(args) -> int:
-    from slabfit import fit_command
-
-    return fit_command.run(args)
-
-
-def _run_design(args) -> int:
-    from slabfit import design_command
-
-    return design_command.run_design(args)
-
-
-def _run_place(args) -> int:
-    from slabfit import design_command
-
-    return design_command.run_place(args)
-
-
-def _run_interpolate(args) -> int:
-    from slabfit import design_command
-
-    return design_command.run_interpolate(args)
-
-
 _COMMANDS = {"phase": _run_phase, "render": _run_render, "synth": _run_synth,
-             "contours": _run_contours, "fit": _run_fit, "design": _run_design,
-             "interpolate": _run_interpolate, "place": _run_place}
+             "contours": contours_command.run, "fit": fit_command.run,
+             "design": design_command.run_design, "interpolate": design_command.run_interpolate,
+             "place": design_command.run_place}
 
 
 def main(argv: list[str] | None = None) -> int:
