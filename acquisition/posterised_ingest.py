@@ -21,7 +21,6 @@ brightest band touches the border.
 from __future__ import annotations
 
 import hashlib
-from pathlib import Path
 
 import numpy as np
 from scipy import ndimage

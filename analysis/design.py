@@ -28,7 +28,7 @@ import numpy as np
 from scipy import optimize
 
 from renderer.phase import HenyeyGreenstein, PhaseFunction, VonMisesFisher, vmf_kappa_from_mean_cosine
-from renderer.phase.families import Family, FamilyError, family_of
+from renderer.phase.families import Family, family_of
 
 __all__ = ["DesignSolution", "design", "interpolate", "DesignError"]
 
