@@ -2,7 +2,10 @@
 # One-step set-up of slabfit on a fresh Debian 12 (bookworm) machine.
 #
 #  * system packages: libllvm19 (Dr.Jit's LLVM backend aborts the process with
-#    Debian's default libLLVM 14/15, see renderer/variant.py)
+#    Debian's default libLLVM 14/15, see renderer/backend.py); chromium and
+#    chromium-driver (the headless-browser tests of the web pages); postgresql
+#    (the service's store is tested against a real server, started by the tests
+#    in a throw-away data folder)
 #  * a virtual environment in .venv with slabfit and its dev extras
 #
 # Re-running is cheap: apt and pip skip what is already there.
@@ -13,9 +16,15 @@ SUDO=""
 if [ "$(id -u)" -ne 0 ] && command -v sudo >/dev/null 2>&1; then SUDO="sudo"; fi
 
 if command -v apt-get >/dev/null 2>&1; then
-    if ! dpkg -s libllvm19 >/dev/null 2>&1; then
+    APT_PACKAGES="libllvm19 chromium chromium-driver postgresql"
+    MISSING=""
+    for pkg in $APT_PACKAGES; do
+        dpkg -s "$pkg" >/dev/null 2>&1 || MISSING="$MISSING $pkg"
+    done
+    if [ -n "$MISSING" ]; then
         $SUDO apt-get update -qq
-        $SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libllvm19
+        # shellcheck disable=SC2086
+        $SUDO env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $MISSING
     fi
 else
     echo "setup.sh: no apt-get; install LLVM >= 16 (libLLVM.so) yourself and set DRJIT_LIBLLVM_PATH" >&2
