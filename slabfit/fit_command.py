@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from slabfit.errors import InputError
-
 import argparse
 import sys
 from pathlib import Path
@@ -34,65 +32,26 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from acquisition.contour_report import measure_contours
     from acquisition.load import load_measurement
-    from renderer.phase.families import family
-    from fitting.model_selection import fit_families
-    from fitting.optimise import FitSettings
+    from slabfit.fit_pipeline import check_fit_request, fit_photo, parse_family_list, write_report
 
-    names = list(FAMILIES) if args.family.strip().lower() == "auto" else [
-        n.strip() for n in args.family.split(",") if n.strip()]
-    for name in names:
-        family(name)  # validates the name (FamilyError lists the valid ones)
-    if args.photons < 1000 or args.evaluations < 4:
-        raise InputError("--photons must be >= 1000 and --evaluations >= 4")
+    names = parse_family_list(args.family)
     measurement = load_measurement(args.photo)
-    if measurement.sidecar.medium_coefficients is None and not args.fit_medium:
-        raise InputError(f"{Path(args.photo).with_suffix('.json').name} gives no `medium`: "
-                         "add --fit-medium to fit sigma_s and sigma_a")
-    try:
-        contour_report = measure_contours(measurement)
-        shape = contour_report.shape_class
-    except ValueError:
-        contour_report, shape = None, None
+    check_fit_request(measurement, args.fit_medium, args.photons, args.evaluations, Path(args.photo).name)
 
     def progress(info):
-        print(f"\rfit {info['family']:8s} {info['stage']:6s} render {info['nfev']:3d}  "
-              f"best log L {info['best_log_likelihood']:.6g}   ", end="", file=sys.stderr, flush=True)
+        print(f"\r{info['message'][:100]:100s}", end="", file=sys.stderr, flush=True)
 
-    settings = FitSettings(photons=args.photons, global_evaluations=args.evaluations,
-                           local_evaluations=args.evaluations, seed=args.seed)
-    report = fit_families(measurement, names, fit_medium=args.fit_medium, settings=settings,
-                          shape_class=shape, progress=progress)
+    outcome = fit_photo(measurement, names, fit_medium=args.fit_medium, photons=args.photons,
+                        evaluations=args.evaluations, seed=args.seed, posterior=args.posterior,
+                        progress=progress)
     print(file=sys.stderr)
-    post = None
-    if args.posterior:
-        from fitting.optimise import FitResult
-        from fitting.posterior import sample_posterior
-
-        winner = next(e for e in report.families if e["family"] == report.best["family"])
-        fit = FitResult(**{k: winner[k] for k in FitResult.__dataclass_fields__})
-        post = sample_posterior(measurement, family(fit.family, fit_medium=args.fit_medium), fit, settings,
-                                progress=lambda info: print(f"\rposterior {info['stage']} "
-                                                            f"{info.get('nfev', info.get('steps', ''))}   ",
-                                                            end="", file=sys.stderr, flush=True))
-        print(file=sys.stderr)
-        report.best["interval68"] = post.interval68
-        report.best["interval95"] = post.interval95
-        report.best["posterior"] = {k: getattr(post, k) for k in (
-            "median", "tau", "acceptance", "effective_samples", "converged", "design_renders",
-            "verified_log_likelihood", "seconds", "notes")}
-        report.timings["posterior_seconds"] = post.seconds
+    report = outcome.report
+    if args.report:
+        write_report(args.report, measurement, outcome, args.photons)
+        print(f"wrote {args.report}")
     if args.json:
         Path(args.json).write_text(report.to_json() + "\n")
-    if args.report:
-        if contour_report is None:
-            raise InputError("--report needs contours, and this photo has none (see `slabfit contours`)")
-        from slabfit.report import write_fit_report
-
-        write_fit_report(args.report, measurement, contour_report, report, post,
-                         render_photons=16 * args.photons)
-        print(f"wrote {args.report}")
     best = report.best
     print(f"best: {best['family']}  {best['phase']}  C-bar {best['mean_cosine']:.4f}  "
           f"D_C {best['D_C']:.4f}  C-bar^2 {best['C2']:.4f}")

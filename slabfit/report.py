@@ -154,12 +154,16 @@ def _space(fit_report, posterior) -> str:
 
 
 def write_fit_report(path, measurement, contour_report, fit_report, posterior=None,
-                     render_photons: int = 100_000) -> Path:
-    """Write the self-contained HTML report of a fit (module docstring)."""
+                     render_photons: int = 100_000, title: str | None = None) -> Path:
+    """Write the self-contained HTML report of a fit (module docstring).
+
+    ``title`` names the acquisition in the heading (default: the photo's file name).
+    """
     from renderer.phase import parse_phase
 
     best = fit_report.best
-    parts = [f"<h1>slabfit report: {html.escape(Path(measurement.source.get('path', '')).name)}</h1>"]
+    title = title if title is not None else Path(measurement.source.get("path", "")).name
+    parts = [f"<h1>slabfit report: {html.escape(title)}</h1>"]
     parts.append(f"<p>Best fit <b>{html.escape(best['family'])}</b>: <code>{html.escape(best['phase'])}</code>, "
                  f"C&#772; = {best['mean_cosine']:.4f}, D<sub>C</sub> = {best['D_C']:.4f}, "
                  f"C&#772;&sup2; = {best['C2']:.4f}. Contours: <b>{html.escape(contour_report.shape_class)}</b> "
