@@ -41,10 +41,11 @@ EPILOG = """examples:
   slabfit fit samples/soap_hg.dng --family hg,vmf --json fit.json
   slabfit design --target 0.5,2.4 --family vmf+hg
   slabfit interpolate hg:0 hg:0.9 --steps 7
+  slabfit keys create "Soap lab" && slabfit serve --port 8000 --workers 2
 """
 
 
-from slabfit import contours_command, design_command, fit_command  # noqa: E402
+from slabfit import contours_command, design_command, fit_command, serve_command  # noqa: E402
 from slabfit.errors import InputError  # noqa: E402  (re-exported for the commands)
 
 
@@ -193,6 +194,7 @@ def build_parser() -> argparse.ArgumentParser:
     fit_command.add_parser(sub)
     design_command.add_parsers(sub)
     design_command.add_place_parser(sub)
+    serve_command.add_parsers(sub)
     return parser
 
 
@@ -277,7 +279,9 @@ def _run_synth(args) -> int:
 _COMMANDS = {"phase": _run_phase, "render": _run_render, "synth": _run_synth,
              "contours": contours_command.run, "fit": fit_command.run,
              "design": design_command.run_design, "interpolate": design_command.run_interpolate,
-             "place": design_command.run_place}
+             "place": design_command.run_place,
+             "serve": serve_command.run_serve, "worker": serve_command.run_worker,
+             "keys": serve_command.run_keys}
 
 
 def main(argv: list[str] | None = None) -> int:
