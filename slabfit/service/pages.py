@@ -61,8 +61,8 @@ def home_page(lab_name: str, rows: list[dict], default_families: str, message: s
     table = ("<table id='acquisitions'><tr><th>uploaded</th><th>photo</th><th>format</th><th>fit</th>"
              "<th>shape</th><th>best phase</th><th>C&#772;&sup2;</th><th>D<sub>C</sub></th></tr>"
              + "".join(lines) + "</table>") if lines else "<p class='muted'>No acquisitions yet.</p>"
-    return _page("slabfit", f"""<h1>slabfit <span class='muted'>· {html.escape(lab_name)}</span></h1>
-<form method='post' action='/sign-out' style='float:right'><button>Sign out</button></form>{error}
+    return _page("slabfit", f"""<form method='post' action='/sign-out' style='float:right;margin-top:1em'>
+<button>Sign out</button></form><h1>slabfit <span class='muted'>· {html.escape(lab_name)}</span></h1>{error}
 <form class='card' method='post' action='/upload' enctype='multipart/form-data'>
 <label>Photo (RAW, or a posterised PNG/TIFF) <input type='file' name='photo' id='photo' required></label>
 <label>Sidecar (<code>photo.json</code>) <input type='file' name='sidecar' id='sidecar' accept='.json' required></label>
@@ -79,11 +79,12 @@ def job_page(job_id: str, acquisition_name: str) -> str:
     jid = html.escape(job_id)
     return _page(f"slabfit: {acquisition_name}", f"""<p><a href='/'>&larr; all acquisitions</a></p>
 <h1>Fit of {html.escape(acquisition_name)}</h1>
-<p>State: <b id='state'>…</b> <span class='muted' id='stage'></span></p>
+<p>State: <b id='state'>…</b> <span class='muted' id='stage'></span> <span class='muted' id='elapsed'></span></p>
 <p id='message' class='muted'></p><p id='error' class='error'></p>
 <div id='done' style='display:none'><p id='summary'></p>
 <p><a id='report_link' href='/jobs/{jid}/report'>Open the report</a> ·
-<a href='/api/jobs/{jid}/result'>result JSON</a></p></div>
+<a href='/api/jobs/{jid}/result'>result JSON</a></p>
+<iframe id='report_frame' title='report' style='width:100%;height:1400px;border:1px solid #ddd'></iframe></div>
 <script>
 const fmt = x => (x === null || x === undefined) ? '' : Number(x).toFixed(4);
 async function poll() {{
@@ -91,13 +92,20 @@ async function poll() {{
   try {{ job = await (await fetch('/api/jobs/{jid}', {{credentials: 'same-origin'}})).json(); }}
   catch (e) {{ setTimeout(poll, 2000); return; }}
   document.getElementById('state').textContent = job.state;
-  document.getElementById('stage').textContent = job.stage + (job.attempts > 1 ? ' (attempt ' + job.attempts + ')' : '');
-  document.getElementById('message').textContent = job.message;
+  document.getElementById('stage').textContent = (job.stage !== job.state ? job.stage : '')
+    + (job.attempts > 1 ? ' (attempt ' + job.attempts + ')' : '');
+  document.getElementById('message').textContent = job.message !== job.state ? job.message : '';
+  if (job.started_at) {{
+    const end = job.finished_at || Date.now() / 1000;
+    document.getElementById('elapsed').textContent = Math.round(end - job.started_at) + ' s';
+  }}
   if (job.state === 'done') {{
     const a = job.acquisition;
     document.getElementById('summary').textContent = 'Best fit ' + a.best_phase + ', shape ' + a.shape_class
-      + ', C-bar^2 ' + fmt(a.C2) + ', D_C ' + fmt(a.D_C);
+      + ', C\u0304\u00b2 ' + fmt(a.C2) + ', D_C ' + fmt(a.D_C);
     document.getElementById('report_link').style.display = job.has_report ? '' : 'none';
+    if (job.has_report) document.getElementById('report_frame').src = '/jobs/{jid}/report';
+    else document.getElementById('report_frame').style.display = 'none';
     document.getElementById('done').style.display = '';
   }} else if (job.state === 'failed') {{
     document.getElementById('error').textContent = job.error;
