@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import special, stats
 
-__all__ = ["CorrelationTest", "correlation_test", "log_t_sf", "exponent_search", "horizontal_candidates"]
+__all__ = ["CorrelationTest", "correlation_test", "log_t_sf", "log_chi2_sf", "exponent_search", "horizontal_candidates"]
 
 
 @dataclass(frozen=True)
@@ -48,6 +48,28 @@ def log_t_sf(t: float, dof: int, force_identity: bool = False) -> float:
     xb = dof / (dof + t * t)
     return (a * math.log(xb) + b * math.log1p(-xb) - math.log(a) - special.betaln(a, b)
             + math.log(special.hyp2f1(a + b, 1.0, a + 1.0, xb)) - math.log(2.0))
+
+
+def log_chi2_sf(x: float, dof: int, force_asymptotic: bool = False) -> float:
+    """log of the chi-squared survival function, finite however far in the tail.
+
+    sf(x) = Gamma(a, x/2) / Gamma(a), a = dof / 2. Where scipy's ``logsf``
+    underflows (or with ``force_asymptotic``), the asymptotic expansion
+    Gamma(a, y) ~ y^(a-1) e^(-y) sum_k (a-1)(a-2)...(a-k) / y^k (y = x/2 >> a),
+    summed in logs until its terms stop shrinking, is used.
+    """
+    log_sf = float(stats.chi2.logsf(x, dof))
+    if math.isfinite(log_sf) and not force_asymptotic:
+        return log_sf
+    a, y = 0.5 * dof, 0.5 * x
+    total, term = 1.0, 1.0
+    for k in range(1, 60):
+        nxt = term * (a - k) / y
+        if abs(nxt) >= abs(term) or abs(nxt) < 1e-17:
+            break
+        term = nxt
+        total += term
+    return (a - 1.0) * math.log(y) - y + math.log(total) - special.gammaln(a)
 
 
 def correlation_test(x, y) -> CorrelationTest:
