@@ -89,8 +89,7 @@ class RenderCache:
     """Content-addressed store of rendered images (module docstring)."""
 
     def __init__(self, directory: str | os.PathLike):
-        self.directory = Path(directory)
-        self.directory.mkdir(parents=True, exist_ok=True)
+        self.directory = Path(directory)  # created by the first `put`
 
     def path(self, key: str) -> Path:
         return self.directory / key[:2] / f"{key}.exr"
@@ -256,7 +255,7 @@ def run_farm(tasks: list[RenderTask], cache: RenderCache, scheduler: str | None 
         if drjit_threads is None:
             drjit_threads = max(1, (os.cpu_count() or 1) // workers)
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=40)
+                               dashboard_address=":0", silence_logs=40)
         client = Client(cluster)
     else:
         client = Client(scheduler)
