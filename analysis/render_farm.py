@@ -151,6 +151,8 @@ class FarmResult:
         ``"local"`` or the address.
     variants : list of str
         Mitsuba variants the workers used.
+    render_wall_seconds : float
+        Wall time from the first submission to the last result (no cluster start-up).
     """
 
     keys: list
@@ -161,6 +163,7 @@ class FarmResult:
     workers: int = 0
     scheduler: str = "local"
     variants: list = field(default_factory=list)
+    render_wall_seconds: float = 0.0
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -262,6 +265,7 @@ def run_farm(tasks: list[RenderTask], cache: RenderCache, scheduler: str | None 
     try:
         result.workers = len(client.scheduler_info().get("workers", {}))
         futures = {}
+        submitted = time.perf_counter()
         for k, t in todo.items():
             f = client.submit(_render_on_worker, t.scene.to_dict(), t.phase, t.settings.to_dict(), t.kind,
                               drjit_threads, mesh_dir, key=f"render-{t.kind}-{k}", pure=False)
@@ -280,6 +284,7 @@ def run_farm(tasks: list[RenderTask], cache: RenderCache, scheduler: str | None 
                 progress(FarmProgress(cached + result.rendered, total, cached, result.rendered,
                                       time.perf_counter() - started, f"{t.scene.name} {t.phase or t.kind}"))
         result.variants = sorted(variants)
+        result.render_wall_seconds = time.perf_counter() - submitted
     finally:
         client.close()
         if cluster is not None:

@@ -31,7 +31,7 @@ import numpy as np
 
 from analysis.study import PAPER, StudyResult
 
-__all__ = ["write_report", "EMBEDDING_FORMAT", "embedding_data", "summary_markdown"]
+__all__ = ["write_report", "EMBEDDING_FORMAT", "embedding_data", "read_embedding", "summary_markdown"]
 
 EMBEDDING_FORMAT = "slabfit-study-embedding-1"
 
@@ -287,6 +287,21 @@ def embedding_data(result: StudyResult) -> dict:
         "r_D_C_horizontal": result.checks["base"]["r_D_C_horizontal"],
         "points": points,
     }
+
+
+def read_embedding(path: str | Path) -> dict:
+    """Read an embedding data file (``embedding.json``), checking its format.
+
+    Raises
+    ------
+    ValueError
+        When the file is not an embedding data file of :data:`EMBEDDING_FORMAT`.
+    """
+    data = json.loads(Path(path).read_text(encoding="utf-8"))
+    if not isinstance(data, dict) or data.get("format") != EMBEDDING_FORMAT:
+        raise ValueError(f"{str(path)!r} is not a study embedding file (format {EMBEDDING_FORMAT!r}); "
+                         "write one with `slabfit study run` or `slabfit study report`")
+    return data
 
 
 def _pct(x) -> str:

@@ -235,3 +235,9 @@ def test_cli_report_rewrites_outputs_without_rendering(tmp_path, capsys):
     assert "|r| C-bar^2 vs vertical: 1.000" in capsys.readouterr().out
     assert (tmp_path / "summary.md").is_file() and (tmp_path / "figures" / "fig4_embeddings.png").is_file()
     assert not (tmp_path / "renders").exists()
+    from analysis.study_report import read_embedding
+
+    data = read_embedding(tmp_path / "embedding.json")
+    assert [p["phase"] for p in data["points"]] == [p.to_spec() for p in config.phase_functions()]
+    with pytest.raises(ValueError, match="not a study embedding file"):
+        read_embedding(tmp_path / "summary.json")
