@@ -42,13 +42,14 @@ EPILOG = """examples:
   slabfit design --target 0.5,2.4 --family vmf+hg
   slabfit interpolate hg:0 hg:0.9 --steps 7
   slabfit keys create "Soap lab" && slabfit serve --port 8000 --workers 2
+  slabfit experiment create STIMULI --lab "Soap lab"; slabfit experiment analyse responses.json --out perceptual/
   slabfit study run tiny --out study_tiny
   slabfit study run paper --scheduler tcp://head:8786 --out /shared/study_paper
   slabfit study report study_tiny
 """
 
 
-from slabfit import contours_command, design_command, fit_command, serve_command  # noqa: E402
+from slabfit import contours_command, design_command, experiment_command, fit_command, serve_command  # noqa: E402
 from slabfit import study_command  # noqa: E402
 from slabfit.errors import InputError  # noqa: E402  (re-exported for the commands)
 
@@ -199,6 +200,7 @@ def build_parser() -> argparse.ArgumentParser:
     design_command.add_parsers(sub)
     design_command.add_place_parser(sub)
     serve_command.add_parsers(sub)
+    experiment_command.add_parser(sub)
     study_command.add_parser(sub)
     return parser
 
@@ -286,7 +288,7 @@ _COMMANDS = {"phase": _run_phase, "render": _run_render, "synth": _run_synth,
              "design": design_command.run_design, "interpolate": design_command.run_interpolate,
              "place": design_command.run_place,
              "serve": serve_command.run_serve, "worker": serve_command.run_worker,
-             "keys": serve_command.run_keys, "study": study_command.run}
+             "keys": serve_command.run_keys, "experiment": experiment_command.run, "study": study_command.run}
 
 
 def main(argv: list[str] | None = None) -> int:

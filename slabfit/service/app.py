@@ -29,7 +29,7 @@ from sqlalchemy import select
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from slabfit import __version__
-from slabfit.service import pages
+from slabfit.service import experiment_routes, pages
 from slabfit.service.api_keys import lab_for_key
 from slabfit.service.blobs import BlobStore
 from slabfit.service.body_limit import BodySizeLimit
@@ -250,6 +250,7 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
     def job_report(job_id: str, lab: Lab = Depends(page_lab), s=Depends(session)):
         return report_response(job_id, s, lab)
 
+    experiment_routes.register(app, session=session, api_lab=api_lab, page_lab=page_lab, blobs=blobs)
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_upload_bytes)
     return app
 

@@ -14,11 +14,13 @@ from __future__ import annotations
 import secrets
 import time
 
-from sqlalchemy import Boolean, Float, ForeignKey, Integer, String, Text, create_engine, event
+from sqlalchemy import (Boolean, Float, ForeignKey, Integer, String, Text, UniqueConstraint, create_engine,
+                        event)
 from sqlalchemy.engine import Engine
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship, sessionmaker
 
-__all__ = ["Base", "Lab", "ApiKey", "Acquisition", "Job", "connect", "new_id", "JOB_STATES"]
+__all__ = ["Base", "Lab", "ApiKey", "Acquisition", "Job", "Experiment", "ExperimentStimulus", "Observer",
+           "TrialRow", "Response", "connect", "new_id", "JOB_STATES"]
 
 #: The life of a job: queued -> running -> done | failed (running -> queued when its worker stops).
 JOB_STATES = ("queued", "running", "done", "failed")
@@ -96,6 +98,77 @@ class Job(Base):
     result_json: Mapped[str | None] = mapped_column(Text, nullable=True)
     has_report: Mapped[bool] = mapped_column(Boolean, default=False)
     acquisition: Mapped[Acquisition] = relationship()
+
+
+class Experiment(Base):
+    """A triplet experiment (Sec. 6): a stimulus set, a design, observers' sessions."""
+
+    __tablename__ = "experiments"
+    id: Mapped[str] = mapped_column(String(32), primary_key=True, default=new_id)
+    lab_id: Mapped[int] = mapped_column(ForeignKey("labs.id"), index=True)
+    name: Mapped[str] = mapped_column(String(200), default="")
+    created_at: Mapped[float] = mapped_column(Float, default=time.time)
+    n_stimuli: Mapped[int] = mapped_column(Integer)
+    #: the design's settings and notes (``analysis.triplet_design``), JSON
+    design_json: Mapped[str] = mapped_column(Text)
+    #: the stimulus manifest without images (phases, coordinates, distances, clip value, source), JSON
+    stimuli_json: Mapped[str] = mapped_column(Text)
+
+
+class ExperimentStimulus(Base):
+    __tablename__ = "experiment_stimuli"
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    experiment_id: Mapped[str] = mapped_column(ForeignKey("experiments.id"), index=True)
+    index: Mapped[int] = mapped_column(Integer)
+    png_sha256: Mapped[str] = mapped_column(String(64))
+    __table_args__ = (UniqueConstraint("experiment_id", "index"),)
+
+
+class Observer(Base):
+    """One observer's session; its id is the secret in the observer's link."""
+
+    __tablename__ = "observers"
+    id: Mapped[str] = mapped_column(String(32), primary_key=True, default=new_id)
+    experiment_id: Mapped[str] = mapped_column(ForeignKey("experiments.id"), index=True)
+    group: Mapped[str] = mapped_column(String(16))  # main | consistency
+    part: Mapped[int] = mapped_column(Integer)
+    n_trials: Mapped[int] = mapped_column(Integer)
+    created_at: Mapped[float] = mapped_column(Float, default=time.time)
+    started_at: Mapped[float | None] = mapped_column(Float, nullable=True)
+    finished_at: Mapped[float | None] = mapped_column(Float, nullable=True)
+    user_agent: Mapped[str] = mapped_column(String(300), default="")
+
+
+class TrialRow(Base):
+    """One trial of one observer's session, at its position in the session."""
+
+    __tablename__ = "trials"
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    observer_id: Mapped[str] = mapped_column(ForeignKey("observers.id"), index=True)
+    position: Mapped[int] = mapped_column(Integer)
+    reference: Mapped[int] = mapped_column(Integer)
+    left: Mapped[int] = mapped_column(Integer)
+    right: Mapped[int] = mapped_column(Integer)
+    kind: Mapped[str] = mapped_column(String(16))
+    block: Mapped[int] = mapped_column(Integer)
+    __table_args__ = (UniqueConstraint("observer_id", "position"),)
+
+
+class Response(Base):
+    """One answer, saved as it is made; at most one per trial (a resent answer is not stored twice)."""
+
+    __tablename__ = "responses"
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    observer_id: Mapped[str] = mapped_column(ForeignKey("observers.id"), index=True)
+    position: Mapped[int] = mapped_column(Integer)
+    key: Mapped[str] = mapped_column(String(1))  # q | p
+    choice: Mapped[str] = mapped_column(String(5))  # left | right
+    response_ms: Mapped[float] = mapped_column(Float)
+    shown_at: Mapped[float] = mapped_column(Float)  # client clock, Unix seconds
+    answered_at: Mapped[float] = mapped_column(Float)  # client clock, Unix seconds
+    received_at: Mapped[float] = mapped_column(Float, default=time.time)  # server clock
+    simulated: Mapped[bool] = mapped_column(Boolean, default=False)
+    __table_args__ = (UniqueConstraint("observer_id", "position"),)
 
 
 def _sqlite_pragmas(dbapi_connection, _record) -> None:

@@ -62,7 +62,8 @@ def home_page(lab_name: str, rows: list[dict], default_families: str, message: s
              "<th>shape</th><th>best phase</th><th>C&#772;&sup2;</th><th>D<sub>C</sub></th></tr>"
              + "".join(lines) + "</table>") if lines else "<p class='muted'>No acquisitions yet.</p>"
     return _page("slabfit", f"""<form method='post' action='/sign-out' style='float:right;margin-top:1em'>
-<button>Sign out</button></form><h1>slabfit <span class='muted'>· {html.escape(lab_name)}</span></h1>{error}
+<button>Sign out</button></form><p style='float:right;margin:1.3em 1em'><a href='/experiments'>Experiments</a></p>
+<h1>slabfit <span class='muted'>· {html.escape(lab_name)}</span></h1>{error}
 <form class='card' method='post' action='/upload' enctype='multipart/form-data'>
 <label>Photo (RAW, or a posterised PNG/TIFF) <input type='file' name='photo' id='photo' required></label>
 <label>Sidecar (<code>photo.json</code>) <input type='file' name='sidecar' id='sidecar' accept='.json' required></label>
