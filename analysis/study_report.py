@@ -351,7 +351,9 @@ def summary_markdown(result: StudyResult) -> str:
     if noise:
         lines += ["", f"Render noise: two renders of `{base}` that differ only in the sampler seed are "
                   f"{noise['ratio']:.2f} times as far apart as the median pair of different phase functions "
-                  "(cube-root metric)."]
+                  "(cube-root metric). That is an upper bound on the noise in the study's own distances: every "
+                  "phase function of a scene is rendered with one seed, and these common random numbers partly "
+                  "cancel in the differences."]
     lines += ["", "## Why ours differ from the paper", "", _differences(result)]
     return "\n".join(lines) + "\n"
 

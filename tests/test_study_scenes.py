@@ -145,3 +145,19 @@ def test_user_mesh_is_scaled_to_the_scene_height(mi, tmp_path):
     assert hi[2] - lo[2] == pytest.approx(8.0, rel=1e-5)
     assert lo[2] == pytest.approx(0.0, abs=1e-4)
     assert abs(lo[0] + hi[0]) < 1e-4
+
+
+def test_user_exr_map_lights_like_the_same_procedural_map(mi, tmp_path):
+    from renderer.phase import parse_phase
+
+    rows = 16
+    settings = StudyRenderSettings(width=12, height=12, spp=4, max_depth=12, rr_depth=6, envmap_rows=rows)
+    path = tmp_path / "top.exr"
+    mi.Bitmap(environment_map("top", rows)).write(str(path))
+    phase = parse_phase("hg:0.5")
+    procedural = render_study_image(StudyScene(name="a", lighting="top"), phase, settings, tmp_path)
+    from_file = render_study_image(StudyScene(name="b", lighting=str(path)), phase, settings, tmp_path)
+    np.testing.assert_allclose(from_file, procedural, rtol=1e-4, atol=1e-6)
+    darker = render_study_image(StudyScene(name="c", lighting="back", background="none"), phase, settings,
+                                tmp_path)
+    assert not np.allclose(darker, procedural, rtol=0.05)
