@@ -116,6 +116,45 @@ class StimulusSet:
         as_list = (lambda a: None if a is None else np.asarray(a, dtype=np.float64).tolist())
         return cls(list(phases), images, as_list(coordinates), as_list(distances), clip, dict(source or {}))
 
+    @classmethod
+    def from_study(cls, study_dir, scene: str | None = None, clip_value: float | None = None) -> "StimulusSet":
+        """The K exemplars of a finished study (``slabfit study run``), Sec. 6.2.
+
+        Images are the study's cached HDR renders of ``scene`` (default its
+        base scene, where the exemplars were chosen); coordinates the
+        scene's oriented cube-root embedding; distances the cube-root image
+        distances between the exemplars.
+        """
+        from analysis.render_farm import RenderCache, RenderTask
+        from analysis.study_config import StudyConfig
+
+        folder = Path(study_dir)
+        path = folder / "study.json"
+        if not path.is_file():
+            raise FileNotFoundError(f"{folder}: not a finished study (no study.json; run `slabfit study run`)")
+        study = json.loads(path.read_text())
+        config = StudyConfig.from_dict(study["config"])
+        scene = scene or config.base_scene
+        if scene not in study["scenes"]:
+            raise ValueError(f"no scene {scene!r} in the study (it has {', '.join(study['scenes'])})")
+        index = study["exemplars"]["indices"]
+        phases = [study["phases"][i] for i in index]
+        cache = RenderCache(folder / "renders")
+        images = []
+        for spec in phases:
+            key = RenderTask(config.scene(scene), spec, config.render).key()
+            if not cache.has(key):
+                raise ValueError(f"{folder}: the render of {spec} in {scene!r} is not in the cache "
+                                 "(rerun `slabfit study run` to complete it)")
+            images.append(cache.get(key))
+        coords = np.asarray(study["embeddings"]["cube_root"][scene], dtype=np.float64)[index]
+        with np.load(folder / "data" / "distances.npz") as data:
+            distances = np.asarray(data[f"{scene}/cube_root"], dtype=np.float64)[np.ix_(index, index)]
+        source = {"study": str(folder.resolve()), "scene": scene, "study_indices": index,
+                  "config": study["config"].get("name", ""), "provenance": study.get("provenance", {})}
+        return cls.from_hdr(images, phases, coordinates=coords, distances=distances, clip_value=clip_value,
+                            source=source)
+
     def png_bytes(self, index: int) -> bytes:
         import cv2
 
@@ -139,12 +178,15 @@ class StimulusSet:
 
     @classmethod
     def load(cls, folder) -> "StimulusSet":
+        """A saved set, or a finished study folder (its exemplars, :meth:`from_study`)."""
         import cv2
 
         folder = Path(folder)
         path = folder / MANIFEST
+        if not path.is_file() and (folder / "study.json").is_file():
+            return cls.from_study(folder)
         if not path.is_file():
-            raise FileNotFoundError(f"{folder}: not a stimulus set (no {MANIFEST})")
+            raise FileNotFoundError(f"{folder}: not a stimulus set (no {MANIFEST}) nor a study (no study.json)")
         manifest = json.loads(path.read_text())
         if manifest.get("format") != "slabfit stimulus set 1":
             raise ValueError(f"{path}: unknown format {manifest.get('format')!r}")

@@ -195,3 +195,29 @@ def test_count_of_stored_rows_matches_answers(service):
             select(Response.observer_id, Response.position).distinct().subquery()))
     engine.dispose()
     assert total == distinct  # never two answers for one trial
+
+
+def test_stimuli_come_from_a_finished_study_and_feed_an_experiment(mi, service, key, tmp_path, capsys):
+    """Study (tiny, one scene) -> its K exemplars as a stimulus set -> an experiment -> simulated -> analysed."""
+    from analysis.study import run_study
+    from analysis.study_config import StudyConfig
+    from tests.test_study_pipeline import SMALL_RENDER, _config_dict
+
+    config = StudyConfig.from_dict(_config_dict(count=8, scenes=("base",),
+                                                render={**SMALL_RENDER, "width": 16, "height": 16}))
+    study = tmp_path / "study"
+    result = run_study(config, study, workers=1)
+    stimuli = StimulusSet.load(study)  # a study folder is read as its exemplars
+    assert stimuli.phases == result.exemplars["phases"] and len(stimuli) == 3
+    assert stimuli.source["scene"] == "base" and stimuli.images[0].shape == (16, 16)
+    d = np.asarray(stimuli.distances)
+    assert np.allclose(d, d.T) and np.all(np.diag(d) == 0) and np.all(d[~np.eye(3, dtype=bool)] > 0)
+    data_dir = str(service.settings.data_dir)
+    assert main(["experiment", "create", str(study), "--lab", "Vision lab", "--observers", "1",
+                 "--trials", "3", "--practice", "0", "--data-dir", data_dir]) == 0
+    exp = capsys.readouterr().out.split()[1].rstrip(":")
+    with service.client(key) as c:
+        (obs,) = _observers(c, exp)
+        assert simulate_observer(service.url, obs["observer_id"], stimuli.judging_distances(), 0.0)["answered"] == 3
+        export = c.get(f"/api/experiments/{exp}/responses", params={"format": "json"}).json()
+    assert export["stimuli"]["source"]["study_indices"] == result.exemplars["indices"]

@@ -18,7 +18,7 @@ h1{font-size:1.5em}table{border-collapse:collapse;width:100%}
 td,th{border-bottom:1px solid #ddd;padding:4px 8px;text-align:left;font-size:92%}
 form.card{border:1px solid #ccc;border-radius:6px;padding:1em;margin:1em 0;background:#fafafa}
 label{display:block;margin:.4em 0}.error{color:#a00}.muted{color:#777}
-progress{width:100%}code{background:#f2f2f2;padding:0 3px}
+progress{width:140px}code{background:#f2f2f2;padding:0 3px}
 """
 
 
