@@ -175,10 +175,18 @@ def refine_embedding(coordinates, triplets, lam: float = 0.01, max_iter: int = 2
 
 
 def triplet_accuracy(gram, triplets) -> float:
-    """Fraction of triplets (i, j, k) with d_K(i, k) < d_K(i, j)."""
+    """Fraction of triplets (i, j, k) with d_K(i, k) < d_K(i, j); a tie counts one half (a guess).
+
+    Ties matter when a strongly regularised kernel collapses: every distance
+    is then equal and the model is at chance (0.5), not always wrong (0).
+    """
     t = np.asarray(triplets, dtype=np.int64)
     k = np.asarray(gram, dtype=np.float64)
-    return float(np.mean(_squared_distances(k, t[:, 0], t[:, 2]) < _squared_distances(k, t[:, 0], t[:, 1])))
+    near = _squared_distances(k, t[:, 0], t[:, 2])
+    far = _squared_distances(k, t[:, 0], t[:, 1])
+    scale = max(float(np.max(np.abs(np.diag(k)))), 1e-300)
+    tie = np.abs(near - far) <= 1e-12 * scale
+    return float(np.mean(np.where(tie, 0.5, (near < far).astype(np.float64))))
 
 
 def select_lambda(triplets, n: int, grid=(1e-4, 1e-3, 1e-2, 1e-1), folds: int = 3, seed: int = 0):

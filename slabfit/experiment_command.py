@@ -57,7 +57,8 @@ def add_parser(sub) -> None:
     rate = simulate.add_mutually_exclusive_group()
     rate.add_argument("--inconsistency", type=float, help="flip rate of every answer")
     rate.add_argument("--consistency", type=float, default=0.7594,
-                      help="target consistency with the majority (default the paper's 0.7594)")
+                      help="consistency with the majority that a group of 8 such observers would show "
+                           "(Sec. 6.4; default the paper's 0.7594)")
     simulate.add_argument("--only", type=int, help="simulate only the first N unfinished observers")
     simulate.add_argument("--seed", type=int, default=0)
     analyse = actions.add_parser("analyse", help="kernel learning and the perceptual embedding from responses")
@@ -158,9 +159,8 @@ def _simulate(args) -> int:
         if args.only is not None:
             observers = observers[: args.only]
         flip = args.inconsistency
-        if flip is None:
-            group = max(2, sum(o["group"] == "consistency" for o in info["observers"]))
-            flip = flip_probability_for_consistency(args.consistency, observers=group)
+        if flip is None:  # a rate of the observer: what the paper's group of 8 would show (Sec. 6.4)
+            flip = flip_probability_for_consistency(args.consistency, observers=8)
         for n, o in enumerate(observers):
             result = simulate_observer(args.url, o["observer_id"], distances, flip, seed=args.seed + n)
             print(f"observer {o['observer_id'][:8]} ({o['group']} {o['part']}): {result['answered']} answers",

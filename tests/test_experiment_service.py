@@ -221,3 +221,27 @@ def test_stimuli_come_from_a_finished_study_and_feed_an_experiment(mi, service, 
         assert simulate_observer(service.url, obs["observer_id"], stimuli.judging_distances(), 0.0)["answered"] == 3
         export = c.get(f"/api/experiments/{exp}/responses", params={"format": "json"}).json()
     assert export["stimuli"]["source"]["study_indices"] == result.exemplars["indices"]
+
+
+def test_simulated_observers_at_the_papers_consistency_through_the_cli(service, key, tmp_path, capsys):
+    """76 % consistency (the paper's 75.94 %): accuracy near the ceiling the noise allows, shape recovered."""
+    stimuli = known_stimuli(12, seed=7)
+    exp = _create(service, stimuli, observers=4, trials_per_observer=660, practice_trials=0,
+                  consistency_observers=8, consistency_trials=150, seed=3)
+    assert main(["experiment", "simulate", exp, "--url", service.url, "--key", key, "--consistency", "0.7594",
+                 "--seed", "1"]) == 0
+    flip = float(capsys.readouterr().out.split()[-1])
+    data_dir = str(service.settings.data_dir)
+    assert main(["experiment", "export", exp, "-o", str(tmp_path / "r.json"), "--data-dir", data_dir]) == 0
+    assert main(["experiment", "analyse", str(tmp_path / "r.json"), "--out", str(tmp_path / "out"),
+                 "--bootstrap", "2", "--no-baselines"]) == 0
+    result = json.loads((tmp_path / "out" / "analysis.json").read_text())
+    ceiling = 1.0 - flip  # a perfect model agrees with a noisy judgement at most this often
+    assert ceiling - 0.06 < result["heldout_accuracy"] <= ceiling + 0.04, (result["heldout_accuracy"], ceiling)
+    # measured: Procrustes ~0.1 from 3,840 noisy judgements on 12 points
+    assert result["comparison"]["procrustes_distance"] < 0.3
+    # the consistency group has the paper's 8 observers: 75.94 % up to 150 triplets' sampling error
+    assert result["consistency"]["observers"] == 8
+    assert result["consistency"]["consistency"] == pytest.approx(0.7594, abs=0.04)
+    assert result["consistency"]["log10_p_chi2"] < -2
+    assert len(result["bootstrap"]["procrustes_distances"]) == 2
