@@ -61,7 +61,10 @@ def add_place_parser(sub) -> None:
                            epilog="examples:\n  slabfit place 0.9*vmf:25+0.1*hg:-0.3 --png space.png\n"
                                   "  slabfit place fit.json --json\n")
     place.add_argument("source", help="a phase-function spec or a fit.json from `slabfit fit`")
-    place.add_argument("--png", metavar="SPACE.png", help="plot of the space with the point")
+    place.add_argument("--png", metavar="SPACE.png",
+                       help="plot of the space with the point, its posterior cloud and its neighbours")
+    place.add_argument("--regions", metavar="FIG11.png",
+                       help="Fig. 11 analogue: where each family lands, with the point")
     place.add_argument("--json", action="store_true", help="print JSON")
 
 
@@ -72,7 +75,7 @@ def run_place(args) -> int:
     from renderer.phase import parse_phase
 
     source = Path(args.source)
-    intervals = None
+    intervals, cloud = None, None
     if source.suffix.lower() == ".json" and source.is_file():
         try:
             best = json.loads(source.read_text())["best"]
@@ -80,14 +83,26 @@ def run_place(args) -> int:
             raise InputError(f"{source.name}: not a fit report from `slabfit fit --json`") from None
         phase = parse_phase(best["phase"])
         intervals = {k: best.get(k) for k in ("interval68", "interval95") if best.get(k)}
+        cloud = (best.get("posterior") or {}).get("samples")
     else:
         phase = parse_phase(args.source)
-    placement = place(phase)
+    if cloud:  # the posterior's samples: the point is their median, with intervals (Sec. 7.1 axes)
+        dc = [max(float(d), 1.0) for d in cloud["D_C"]]
+        placement = place(phase, mean_cosine_samples=cloud["mean_cosine"],
+                          second_moment_samples=[1.0 - 1.0 / (d * d) for d in dc])
+    else:
+        placement = place(phase)
     result = placement.to_dict()
     if intervals:
         result["posterior_intervals"] = intervals
     if args.png:
-        _plot_space(placement, phase, args.png)
+        from slabfit.plots import plot_appearance_space
+
+        plot_appearance_space(placement, phase.to_spec(), args.png, cloud)
+    if args.regions:
+        from slabfit.plots import plot_family_regions
+
+        plot_family_regions(args.regions, point=(placement.point.C2, placement.point.D_C))
     if args.json:
         print(json.dumps(result))
         return 0
@@ -101,30 +116,3 @@ def run_place(args) -> int:
     print("  nearest study phase functions: " + "; ".join(
         f"{n['phase']} ({n['distance']:.3f})" for n in placement.neighbours))
     return 0
-
-
-def _plot_space(placement, phase, path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from analysis.phase_function_set import study_phase_functions
-    from renderer.phase import Mixture, VonMisesFisher
-
-    members = study_phase_functions()
-    vmf_forward = [isinstance(m.first if isinstance(m, Mixture) else m, VonMisesFisher) for m in members]
-    fig, ax = plt.subplots(figsize=(6.4, 5.2))
-    for flag, colour, label in ((False, "tab:blue", "HG-forward"), (True, "tab:red", "vMF-forward")):
-        sel = [m for m, v in zip(members, vmf_forward) if v == flag]
-        ax.plot([m.D_C for m in sel], [m.C2 for m in sel], ".", ms=4, color=colour, alpha=0.5,
-                label=f"study set, {label} ({len(sel)})")
-    for n in placement.neighbours:
-        ax.plot(n["D_C"], n["C2"], "o", mfc="none", mec="k", ms=8)
-    ax.plot(placement.point.D_C, placement.point.C2, "*", ms=16, color="gold", mec="k", label=phase.to_spec()[:40])
-    ax.set_xlabel("D_C = 1 / sqrt(1 - M_C)  (sharpness, Eq. 9)")
-    ax.set_ylabel("C-bar^2  (diffusion, Sec. 7.1)")
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)

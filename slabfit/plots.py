@@ -104,3 +104,61 @@ def plot_contours(measurement, report, path, title: str | None = None) -> Path:
     fig.savefig(path, dpi=110, format="png" if not isinstance(path, (str, Path)) else None)
     plt.close(fig)
     return path
+
+
+def plot_appearance_space(placement, label: str, path, cloud=None) -> Path:
+    """The study set in (D_C, C-bar^2), the point, its posterior cloud and its nearest study members."""
+    from analysis.phase_function_set import study_phase_functions
+    from renderer.phase import Mixture, VonMisesFisher
+
+    members = study_phase_functions()
+    vmf_forward = [isinstance(m.first if isinstance(m, Mixture) else m, VonMisesFisher) for m in members]
+    fig, ax = plt.subplots(figsize=(6.4, 5.2))
+    for flag, colour, name in ((False, "tab:blue", "HG-forward"), (True, "tab:red", "vMF-forward")):
+        sel = [m for m, v in zip(members, vmf_forward) if v == flag]
+        ax.plot([m.D_C for m in sel], [m.C2 for m in sel], ".", ms=4, color=colour, alpha=0.4,
+                label=f"study set, {name} ({len(sel)})")
+    if cloud is not None:
+        ax.plot(cloud["D_C"], cloud["C2"], ".", ms=2, color="darkorange", alpha=0.35,
+                label=f"posterior samples ({len(cloud['C2'])})")
+    for n in placement.neighbours:
+        ax.plot(n["D_C"], n["C2"], "o", mfc="none", mec="k", ms=8)
+    p = placement.point
+    ax.plot(p.D_C, p.C2, "*", ms=16, color="gold", mec="k", label=label[:40])
+    if p.C2_interval95 is not None:
+        ax.errorbar(p.D_C, p.C2, xerr=[[p.D_C - p.D_C_interval95[0]], [p.D_C_interval95[1] - p.D_C]],
+                    yerr=[[p.C2 - p.C2_interval95[0]], [p.C2_interval95[1] - p.C2]], color="k", lw=1,
+                    capsize=3, label="95 % interval")
+    ax.set_xlabel("D_C = 1 / sqrt(1 - M_C)  (sharpness, Eq. 9)")
+    ax.set_ylabel("C-bar^2  (diffusion, Sec. 7.1)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def plot_family_regions(path, point=None, samples: int = 2048) -> Path:
+    """Fig. 11 analogue: where each family lands in (D_C, C-bar^2), coloured by C-bar^2, the rest faded."""
+    from analysis.family_regions import FIG11_PANELS, all_regions
+
+    regions = all_regions(samples)
+    every_dc = np.concatenate([r.D_C for r in regions.values()])
+    every_c2 = np.concatenate([r.C2 for r in regions.values()])
+    fig, axes = plt.subplots(2, 2, figsize=(10, 8), sharex=True, sharey=True)
+    for ax, (title, names) in zip(axes.ravel(), FIG11_PANELS.items()):
+        ax.plot(every_dc, every_c2, ".", ms=1, color="0.85")
+        dc = np.concatenate([regions[n].D_C for n in names])
+        c2 = np.concatenate([regions[n].C2 for n in names])
+        sc = ax.scatter(dc, c2, c=c2, s=2, cmap="viridis", vmin=0, vmax=1)
+        if point is not None:
+            ax.plot(point[1], point[0], "*", ms=14, color="gold", mec="k")
+        ax.set_title(f"{title}: {' and '.join(names)}", fontsize=9)
+    for ax in axes[1]:
+        ax.set_xlabel("D_C (Eq. 9)")
+    for ax in axes[:, 0]:
+        ax.set_ylabel("C-bar^2")
+    fig.colorbar(sc, ax=axes, label="C-bar^2", shrink=0.8)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return Path(path)
