@@ -96,13 +96,44 @@ class TracerSettings:
         Safety bound on scattering events per photon (reported if reached).
     chunk_photons : int
         Photons traced at once (bounds memory).
-    estimator : {"track", "collision"}
+    estimator : {"track", "expected", "collision"}
         How the camera image is estimated: "track" integrates the emission
         along every free flight with ``track_samples`` importance-sampled
-        points (default; several times less noise per second), "collision"
-        is the classical next-event estimate at scattering vertices only.
+        points (default; several times less noise per second); "expected"
+        integrates it along the whole ray to the next face, weighted by the
+        probability exp(-sigma_t t) that the flight gets that far (the
+        expected value of "track" given the flight's start and direction, so
+        the flight's random length adds no noise); "collision" is the
+        classical next-event estimate at scattering vertices only.
     track_samples : int
-        Points per flight for the "track" estimator.
+        Points per flight for the "track" and "expected" estimators.
+    importance_floor : float
+        Importance-driven Russian roulette (0 turns it off). At every
+        scattering vertex the photon's expected remaining contribution to the
+        camera image is bounded by ``w I(x)``, with ``I(x) = exp(-d / delta)``:
+        ``d`` the distance from the photon to the region of interest on the
+        top face, ``delta`` the diffusion length. Where ``w I(x)`` falls below
+        ``importance_floor`` times the entry weight, the photon survives with
+        probability ``w I(x) / (importance_floor w_entry)`` and its weight is
+        divided by that probability (unbiased: the expected weight is
+        unchanged). Only with ``image=True`` and a finite diffusion length.
+    importance_radius_mm : float or None
+        Radius about the laser's entry point of the region of interest; None
+        is the disk that holds the whole field of view.
+    lane_photons : int
+        Photons traced one after another by each SIMD lane of the Dr.Jit
+        kernel (a finished photon's lane starts the next one), so that lanes
+        whose photon ended early do not idle while one long walk finishes.
+        1 gives every photon its own lane. The numpy backend ignores it (its
+        wavefront drops finished photons).
+    deposit_floor : float
+        Russian roulette on the camera-image deposits of one flight (0 turns
+        it off): a flight whose per-point share is below ``deposit_floor``
+        times ``w_entry albedo T(0) / (4 pi n^2 A_pix track_samples)`` (the
+        share of an entering photon's flight of one mean free path under an
+        isotropic phase function) deposits that reference share with
+        probability share / reference, else nothing (unbiased). Deep flights,
+        whose shares are exponentially small, then rarely touch the image.
     """
 
     photons: int = 1_000_000
@@ -115,12 +146,16 @@ class TracerSettings:
     roulette_survival: float = 0.1
     max_events: int = 100_000
     chunk_photons: int = 1 << 20
-    estimator: str = "track"
+    estimator: str = "expected"
     track_samples: int = 8
+    importance_floor: float = 0.5
+    importance_radius_mm: float | None = None
+    lane_photons: int = 16
+    deposit_floor: float = 0.2
 
     def __post_init__(self):
-        if self.estimator not in ("track", "collision"):
-            raise ValueError(f"`estimator` = {self.estimator!r}; valid: 'track', 'collision'")
+        if self.estimator not in ("track", "expected", "collision"):
+            raise ValueError(f"`estimator` = {self.estimator!r}; valid: 'track', 'expected', 'collision'")
         if not (1 <= int(self.track_samples) <= 64):
             raise ValueError(f"`track_samples` = {self.track_samples!r} must be in [1, 64]")
         if int(self.photons) < int(self.batches) or int(self.batches) < 2:
@@ -131,6 +166,15 @@ class TracerSettings:
             raise ValueError(f"`exit_cone_deg` = {self.exit_cone_deg!r} must be in (0, 90)")
         if not (0.0 < self.roulette_survival <= 1.0):
             raise ValueError("`roulette_survival` must be in (0, 1]")
+        if not (0.0 <= self.importance_floor < 1.0):
+            raise ValueError(f"`importance_floor` = {self.importance_floor!r} must be in [0, 1)")
+        if self.importance_radius_mm is not None and not (
+                math.isfinite(self.importance_radius_mm) and self.importance_radius_mm >= 0.0):
+            raise ValueError(f"`importance_radius_mm` = {self.importance_radius_mm!r} must be finite and >= 0")
+        if not (0.0 <= self.deposit_floor <= 1.0):
+            raise ValueError(f"`deposit_floor` = {self.deposit_floor!r} must be in [0, 1]")
+        if not (1 <= int(self.lane_photons) <= 4096):
+            raise ValueError(f"`lane_photons` = {self.lane_photons!r} must be in [1, 4096]")
 
 
 @dataclass
@@ -159,6 +203,8 @@ class SlabRender:
         expectation). They sum to 1 up to rounding.
     reflectance_stderr, transmittance_stderr : float
         Monte Carlo standard errors of the two escape tallies.
+    culled : int
+        Photons ended by the importance roulette (``importance_floor``).
     skipped : list of str
         What the tracer left out, and why.
     backend : str
@@ -182,6 +228,7 @@ class SlabRender:
     absorbed: float
     lost: float
     roulette: float
+    culled: int = 0
     skipped: list[str] = field(default_factory=list)
     backend: str = ""
     scene: dict = field(default_factory=dict)
@@ -254,12 +301,18 @@ class _Plan:
     rows: int
     image: bool
     track_samples: int
+    expected_track: bool
     exit_tally: bool
     entry_weight: float
     sin_t: float
     cos_t: float
     beam_sigma_mm: float
     stretch_x: float
+    importance: bool = False
+    importance_inv_length: float = 0.0
+    importance_radius: float = 0.0
+    importance_weight: float = 0.0
+    deposit_min: float = 0.0
 
 
 def _plan(scene: SlabScene, medium: Medium, settings: TracerSettings) -> tuple[_Plan, list[str]]:
@@ -295,6 +348,14 @@ def _plan(scene: SlabScene, medium: Medium, settings: TracerSettings) -> tuple[_
                        f"ln(1/{tol:g}) diffusion lengths) dropped")
     if not settings.image:
         skipped.append("camera image: only energy tallies computed")
+    importance = settings.image and settings.importance_floor > 0.0 and math.isfinite(delta)
+    importance_radius = 0.0
+    if importance:
+        ex, ey = scene.entry_px
+        corners = [(0 - ex, 0 - ey), (cols - ex, 0 - ey), (0 - ex, rows - ey), (cols - ex, rows - ey)]
+        fov_radius = max(math.hypot(a, b) for a, b in corners) * scene.pixel_pitch_mm
+        importance_radius = (fov_radius if settings.importance_radius_mm is None
+                             else float(settings.importance_radius_mm))
     theta_i = math.radians(scene.incidence_deg)
     cos_i = math.cos(theta_i)
     entry_reflectance = float(fresnel_reflectance(np.array(cos_i), 1.0, n))
@@ -325,13 +386,21 @@ def _plan(scene: SlabScene, medium: Medium, settings: TracerSettings) -> tuple[_
         cols=cols,
         rows=rows,
         image=settings.image,
-        track_samples=int(settings.track_samples) if settings.estimator == "track" else 0,
+        track_samples=int(settings.track_samples) if settings.estimator != "collision" else 0,
+        expected_track=settings.estimator == "expected",
         exit_tally=settings.image and cone is not None,
         entry_weight=1.0 - entry_reflectance,
         sin_t=sin_t,
         cos_t=math.sqrt(1.0 - sin_t * sin_t),
         beam_sigma_mm=scene.beam_radius_mm / 2.0,
         stretch_x=1.0 / cos_i,
+        importance=importance,
+        importance_inv_length=1.0 / delta if importance else 0.0,
+        importance_radius=importance_radius,
+        importance_weight=settings.importance_floor * (1.0 - entry_reflectance),
+        deposit_min=(settings.deposit_floor * (1.0 - entry_reflectance) * medium.albedo
+                     * (1.0 - normal_incidence_reflectance(n, 1.0)) / (n * n) / area
+                     / (4.0 * math.pi * max(int(settings.track_samples), 1))),
     )
     return plan, skipped
 
@@ -368,9 +437,10 @@ def _event(plan: _Plan, p: dict, phase, xp: ArrayNamespace, rnd: Callable, state
     """One flight and one boundary or scattering event for every photon.
 
     ``state`` = (x, y, z, dx, dy, dz, w, events, refl, trans, absorbed, lost,
-    roulette, batch_offset); ``p`` holds the plan's numbers as backend values.
+    roulette, culled, batch_offset); ``p`` holds the plan's numbers as backend
+    values. ``culled`` counts the photons the importance roulette ended.
     """
-    x, y, z, dx, dy, dz, w, events, refl, trans, absorbed, lost, roulette, batch_offset = state
+    x, y, z, dx, dy, dz, w, events, refl, trans, absorbed, lost, roulette, culled, batch_offset = state
     zero = w * 0.0
     # -- free flight to the next collision or face ------------------------------
     flight = -xp.log(xp.maximum(1.0 - rnd(), 1e-30)) * p["inv_sigma_t"]
@@ -382,7 +452,8 @@ def _event(plan: _Plan, p: dict, phase, xp: ArrayNamespace, rnd: Callable, state
     hit = flight >= to_face
     step = xp.minimum(flight, to_face)
     if plan.image and plan.track_samples:
-        _deposit_track(plan, p, phase, xp, rnd, x, y, z, dx, dy, dz, w, step, batch_offset, deposit)
+        _deposit_track(plan, p, phase, xp, rnd, x, y, z, dx, dy, dz, w,
+                       to_face if plan.expected_track else step, batch_offset, deposit)
     x = x + step * dx
     y = y + step * dy
     z = xp.minimum(z + step * dz, 0.0)
@@ -433,15 +504,29 @@ def _event(plan: _Plan, p: dict, phase, xp: ArrayNamespace, rnd: Callable, state
     events = events + xp.where(collide, 1.0, 0.0)
     # -- Russian roulette --------------------------------------------------------------
     low = collide & (w < p["w_roulette"])
-    survive = rnd() < p["q_roulette"]
-    w_rr = xp.where(low, xp.where(survive, w * (1.0 / plan.q_roulette), 0.0), w)
+    if plan.importance:
+        # One roulette for both criteria: survival q = q_weight * q_importance,
+        # the survivor's weight w / q (expected weight unchanged).
+        lateral = xp.maximum(xp.sqrt(x * x + y * y) - p["imp_radius"], 0.0)
+        distance = xp.sqrt(lateral * lateral + z * z)
+        bound = w * xp.exp(-distance * p["imp_inv_length"])
+        below = collide & (bound < p["imp_weight"])
+        q_imp = xp.where(below, xp.maximum(bound / p["imp_weight"], 1e-6), 1.0)
+        q = xp.where(low, p["q_roulette"], 1.0) * q_imp
+        survive = rnd() < q
+        w_rr = xp.where(survive, w / q, 0.0)
+        culled = culled + xp.where(below & ~survive, 1.0, 0.0)
+    else:
+        survive = rnd() < p["q_roulette"]
+        w_rr = xp.where(low, xp.where(survive, w * (1.0 / plan.q_roulette), 0.0), w)
     roulette = roulette + (w - w_rr)
     w = w_rr
     # -- cutoffs -----------------------------------------------------------------------
     drop = (x * x + y * y > p["lateral_cut_sq"]) | (events >= p["max_events"])
     lost = lost + xp.where(drop, w, 0.0)
     w = xp.where(drop, zero, w)
-    return (x, y, z, dx, dy, dz, w, events, refl, trans, absorbed, lost, roulette, batch_offset)
+    return (x, y, z, dx, dy, dz, w, events, refl, trans, absorbed, lost, roulette, culled,
+            batch_offset)
 
 
 def _deposit_track(plan: _Plan, p: dict, phase, xp: ArrayNamespace, rnd: Callable, x, y, z,
@@ -455,9 +540,17 @@ def _deposit_track(plan: _Plan, p: dict, phase, xp: ArrayNamespace, rnd: Callabl
     attenuation ``exp(sigma_t dz t)`` (so each carries the same share),
     stratified with one random number; odd points are mirrored y -> -y, which
     the scene's symmetry about the plane of incidence makes exact.
+
+    With ``plan.expected_track`` the integral runs along the whole ray to the
+    next face (``length`` = distance to it) with the integrand multiplied by
+    the flight's survival probability exp(-sigma_t t): its expectation over
+    the flight length, so the same formulas hold with the log-attenuation
+    slope sigma_t dz replaced by sigma_t (dz - 1) <= 0.
     """
     k_samples = plan.track_samples
     a = p["sigma_t"] * dz  # d/dt of the log-attenuation along the flight
+    if plan.expected_track:
+        a = a - p["sigma_t"]
     a_len = xp.minimum(a * length, 80.0)
     tiny = xp.abs(a_len) < 1e-4
     a_safe = xp.where(tiny, 1.0, a)
@@ -465,6 +558,10 @@ def _deposit_track(plan: _Plan, p: dict, phase, xp: ArrayNamespace, rnd: Callabl
     integral = xp.where(tiny, length * (1.0 + 0.5 * a_len), growth / a_safe)
     share = (w * p["sigma_s"] * phase.pdf(dz, xp)) * (xp.exp(p["sigma_t"] * z) * integral) * (
         p["nee_scale"] * (1.0 / k_samples))
+    if plan.deposit_min > 0.0:  # roulette on small deposits: expected share unchanged
+        small = share < p["deposit_min"]
+        keep = rnd() * p["deposit_min"] < share
+        share = xp.where(small, xp.where(keep, p["deposit_min"], 0.0), share)
     jitter = rnd()
     for k in range(k_samples):
         u = (k + jitter) * (1.0 / k_samples)
@@ -483,12 +580,22 @@ def _plan_values(plan: _Plan, xp: ArrayNamespace, like) -> dict:
     values = {k: getattr(plan, k) for k in names}
     values["inv_sigma_t"] = 1.0 / plan.sigma_t
     values["lateral_cut_sq"] = min(values["lateral_cut_sq"], _BIG)
+    if plan.deposit_min > 0.0:
+        values["deposit_min"] = plan.deposit_min
+    if plan.importance:
+        values["imp_radius"] = plan.importance_radius
+        values["imp_inv_length"] = plan.importance_inv_length
+        values["imp_weight"] = plan.importance_weight
     return {k: xp.param(v, like) for k, v in values.items()}
 
 
 # --------------------------------------------------------------------------
 # Drivers
 # --------------------------------------------------------------------------
+
+
+#: events, refl, trans, absorbed, lost, roulette, culled, refl^2, trans^2
+_TALLIES = 9
 
 
 def _trace_numpy(plan, phase, n, seed, chunk, batches, image_size):
@@ -498,10 +605,10 @@ def _trace_numpy(plan, phase, n, seed, chunk, batches, image_size):
     batch_offset = (ids % batches) * image_size
     start = _start(plan, rng.random(n), rng.random(n), xp)
     zeros = np.zeros(n)
-    state = (*start, zeros, zeros, zeros, zeros, zeros, zeros, batch_offset)
+    state = (*start, zeros, zeros, zeros, zeros, zeros, zeros, zeros, batch_offset)
     p = _plan_values(plan, xp, zeros)
     images = {"nee": np.zeros(batches * image_size), "exit": np.zeros(batches * image_size)}
-    totals = np.zeros(8)  # events, refl, trans, absorbed, lost, roulette, refl^2, trans^2
+    totals = np.zeros(_TALLIES)
 
     def deposit(name, index, value, mask):
         images[name] += np.bincount(index[mask], weights=value[mask], minlength=images[name].size)
@@ -511,14 +618,21 @@ def _trace_numpy(plan, phase, n, seed, chunk, batches, image_size):
         state = _event(plan, p, phase, xp, lambda: rng.random(size), state, deposit)
         done = ~(state[6] > 0.0)
         if done.any():
-            tallies = [s[done].sum() for s in state[7:13]]
+            tallies = [s[done].sum() for s in state[7:14]]
             tallies += [np.square(state[8][done]).sum(), np.square(state[9][done]).sum()]
             totals += np.array(tallies)
             state = tuple(s[~done] for s in state)
-    return images, totals
+    return images, totals, _round_robin_counts(n, batches)
 
 
-def _trace_drjit(plan, phase, n, seed, chunk, batches, image_size, backend_name):
+def _round_robin_counts(n: int, batches: int) -> np.ndarray:
+    """Photons per batch when photon i goes to batch i % batches."""
+    counts = np.full(batches, n // batches, dtype=np.float64)
+    counts[: n % batches] += 1
+    return counts
+
+
+def _trace_drjit(plan, phase, n, seed, chunk, batches, image_size, backend_name, lane_photons=1):
     import drjit as dr
 
     from renderer.arraymath import drjit_namespace
@@ -526,17 +640,23 @@ def _trace_drjit(plan, phase, n, seed, chunk, batches, image_size, backend_name)
 
     m = dr_array_module(backend_name)
     xp = drjit_namespace(m.Float)
-    ids = dr.arange(m.UInt32, n)
-    rng = m.PCG32(size=n, initstate=m.UInt64(seed * 1_000_003 + chunk), initseq=m.UInt64(ids))
-    batch_offset = m.Int32((ids % batches) * image_size)
-    start = _start(plan, rng.next_float32(), rng.next_float32(), xp)
-    zeros = dr.zeros(m.Float, n)
-    p = _plan_values(plan, xp, zeros)
     images = {"nee": dr.zeros(m.Float, batches * image_size),
               "exit": dr.zeros(m.Float, batches * image_size)}
 
     def deposit(name, index, value, mask):
         dr.scatter_reduce(dr.ReduceOp.Add, images[name], value, m.UInt32(index), mask)
+
+    if lane_photons > 1:
+        return _trace_drjit_lanes(plan, phase, n, seed, chunk, batches, image_size, lane_photons, m,
+                                  xp, images, deposit)
+    ids = dr.arange(m.UInt32, n)
+    # the seed is opaque: a new seed does not compile a new kernel
+    rng = m.PCG32(size=n, initstate=dr.opaque(m.UInt64, seed * 1_000_003 + chunk),
+                  initseq=m.UInt64(ids))
+    batch_offset = m.Int32((ids % batches) * image_size)
+    start = _start(plan, rng.next_float32(), rng.next_float32(), xp)
+    zeros = dr.zeros(m.Float, n)
+    p = _plan_values(plan, xp, zeros)
 
     def cond(rng_state, *state):
         return state[6] > 0.0
@@ -545,13 +665,95 @@ def _trace_drjit(plan, phase, n, seed, chunk, batches, image_size, backend_name)
         new = _event(plan, p, phase, xp, rng_state.next_float32, state, deposit)
         return (rng_state, *new)
 
-    initial = (rng, *start, zeros, zeros, zeros, zeros, zeros, zeros, batch_offset)
+    initial = (rng, *start, zeros, zeros, zeros, zeros, zeros, zeros, zeros, batch_offset)
     final = dr.while_loop(initial, cond, body)
-    tallies = [dr.sum(s) for s in final[8:14]]
+    tallies = [dr.sum(s) for s in final[8:15]]
     tallies += [dr.sum(dr.square(final[9])), dr.sum(dr.square(final[10]))]
     dr.eval(images["nee"], images["exit"], *tallies)
     totals = np.array([float(t[0]) if dr.width(t) else 0.0 for t in tallies])
-    return ({k: np.asarray(v, dtype=np.float64) for k, v in images.items()}, totals)
+    return ({k: np.asarray(v, dtype=np.float64) for k, v in images.items()}, totals,
+            _round_robin_counts(n, batches))
+
+
+#: Consecutive lanes that share a batch in the lane loop, so that one SIMD
+#: packet's deposits go to one sub-image (cache locality of the scatters).
+_LANE_BLOCK = 32
+
+
+def _trace_drjit_lanes(plan, phase, n, seed, chunk, batches, image_size, lane_photons, m, xp,
+                       images, deposit):
+    """The Dr.Jit loop with ``lane_photons`` photons per lane, one after another.
+
+    Photon ``i`` of the chunk runs in lane ``i % lanes`` as that lane's
+    ``i // lanes``-th photon. Lane ``l`` deposits into batch
+    ``(l // block) % batches``: blocks of consecutive lanes (one SIMD packet
+    or more) share a sub-image, which keeps the scatters of a packet in
+    nearby memory; the photons per batch are counted exactly. A lane
+    whose photon has ended adds the photon's escape tallies (and their
+    squares, for the standard errors) to its sums and starts its next photon
+    (start points drawn beforehand, one stream per photon) in the same step.
+    """
+    import drjit as dr
+
+    lanes = max(-(-n // lane_photons), min(n, batches))  # every batch gets a lane
+    photon_ids = dr.arange(m.UInt32, n)
+    # seeds and sizes are opaque: a new seed or photon count compiles no new kernel
+    start_rng = m.PCG32(size=n, initstate=dr.opaque(m.UInt64, seed * 1_000_003 + chunk + 0x5EED),
+                        initseq=m.UInt64(photon_ids))
+    start_x, start_y, *_ = _start(plan, start_rng.next_float32(), start_rng.next_float32(), xp)
+    dr.eval(start_x, start_y)
+    lane = dr.arange(m.UInt32, lanes)
+    rng = m.PCG32(size=lanes, initstate=dr.opaque(m.UInt64, seed * 1_000_003 + chunk),
+                  initseq=m.UInt64(lane))
+    n_photons, n_lanes = dr.opaque(m.UInt32, n), dr.opaque(m.UInt32, lanes)
+    zeros = dr.zeros(m.Float, lanes)
+    p = _plan_values(plan, xp, zeros)
+    x0 = dr.gather(m.Float, start_x, lane)
+    y0 = dr.gather(m.Float, start_y, lane)
+    photon = (x0, y0, zeros, zeros + plan.sin_t, zeros, zeros - plan.cos_t, zeros + plan.entry_weight)
+    block = max(1, min(_LANE_BLOCK, lanes // batches))
+    lane_batch = (np.arange(lanes) // block) % batches
+    per_lane = np.full(lanes, n // lanes)
+    per_lane[: n % lanes] += 1
+    counts = np.bincount(lane_batch, weights=per_lane, minlength=batches).astype(np.float64)
+    batch_offset = m.Int32(((lane // block) % batches) * image_size)
+    sums = (zeros, zeros, zeros, zeros, zeros)  # events, refl, trans, refl^2, trans^2
+    count = dr.zeros(m.UInt32, lanes)
+
+    def cond(rng_state, count, sums, *state):
+        return state[6] > 0.0
+
+    def body(rng_state, count, sums, *state):
+        new = list(_event(plan, p, phase, xp, rng_state.next_float32, state, deposit))
+        events, refl, trans = new[7], new[8], new[9]
+        ended = ~(new[6] > 0.0)
+        sums = (sums[0] + dr.select(ended, events, 0.0), sums[1] + dr.select(ended, refl, 0.0),
+                sums[2] + dr.select(ended, trans, 0.0), sums[3] + dr.select(ended, refl * refl, 0.0),
+                sums[4] + dr.select(ended, trans * trans, 0.0))
+        new[7] = dr.select(ended, 0.0, events)
+        new[8] = dr.select(ended, 0.0, refl)
+        new[9] = dr.select(ended, 0.0, trans)
+        count = dr.select(ended, count + 1, count)
+        ident = lane + count * n_lanes
+        more = ended & (ident < n_photons)
+        new[0] = dr.select(more, dr.gather(m.Float, start_x, ident, more), new[0])
+        new[1] = dr.select(more, dr.gather(m.Float, start_y, ident, more), new[1])
+        new[2] = dr.select(more, 0.0, new[2])
+        new[3] = dr.select(more, plan.sin_t, new[3])
+        new[4] = dr.select(more, 0.0, new[4])
+        new[5] = dr.select(more, -plan.cos_t, new[5])
+        new[6] = dr.select(more, plan.entry_weight, new[6])
+        return (rng_state, count, sums, *new)
+
+    initial = (rng, count, sums, *photon, zeros, zeros, zeros, zeros, zeros, zeros, zeros, batch_offset)
+    final = dr.while_loop(initial, cond, body)
+    sums, state = final[2], final[3:]
+    dr.eval(images["nee"], images["exit"], sums, state[10:14])
+    tallies = [sums[0], sums[1], sums[2], state[10], state[11], state[12], state[13], sums[3], sums[4]]
+    tallies = [dr.sum(t) for t in tallies]
+    dr.eval(images["nee"], images["exit"], *tallies)
+    totals = np.array([float(t[0]) if dr.width(t) else 0.0 for t in tallies])
+    return ({k: np.asarray(v, dtype=np.float64) for k, v in images.items()}, totals, counts)
 
 
 def render_slab(scene: SlabScene, medium: Medium, settings: TracerSettings | None = None,
@@ -584,7 +786,8 @@ def render_slab(scene: SlabScene, medium: Medium, settings: TracerSettings | Non
     batches = int(settings.batches)
     total_photons = int(settings.photons)
     images = {"nee": np.zeros(batches * image_size), "exit": np.zeros(batches * image_size)}
-    totals = np.zeros(8)
+    totals = np.zeros(_TALLIES)
+    counts = np.zeros(batches)
     # chunks are whole multiples of the batch count, so every batch gets its share
     chunk_size = max(batches, int(settings.chunk_photons) // batches * batches)
     started = time.perf_counter()
@@ -594,49 +797,58 @@ def render_slab(scene: SlabScene, medium: Medium, settings: TracerSettings | Non
     while done < total_photons:
         n = min(chunk_size, total_photons - done)
         if chosen.name == "numpy":
-            chunk_images, chunk_totals = _trace_numpy(plan, medium.phase, n, settings.seed, chunk,
-                                                      batches, image_size)
+            chunk_images, chunk_totals, chunk_counts = _trace_numpy(
+                plan, medium.phase, n, settings.seed, chunk, batches, image_size)
         else:
-            chunk_images, chunk_totals = _trace_drjit(plan, medium.phase, n, settings.seed, chunk,
-                                                      batches, image_size, chosen.name)
+            chunk_images, chunk_totals, chunk_counts = _trace_drjit(
+                plan, medium.phase, n, settings.seed, chunk, batches, image_size, chosen.name,
+                int(settings.lane_photons))
         for key in images:
             images[key] += chunk_images[key]
         totals += chunk_totals
+        counts += chunk_counts
         done += n
         chunk += 1
-        result = _assemble(images, totals, done, batches, scene, medium, settings, plan, skipped,
-                           chosen.name, time.perf_counter() - started)
+        result = _assemble(images, totals, counts, done, batches, scene, medium, settings, plan,
+                           skipped, chosen.name, time.perf_counter() - started)
         if progress is not None:
             progress(result)
     return result
 
 
-def _batch_mean_and_error(flat: np.ndarray, photons: int, batches: int, shape):
+def _batch_mean_and_error(flat: np.ndarray, photons: int, batches: int, shape, counts):
     per_batch = flat.reshape(batches, *shape)
-    # photons are dealt to batches round-robin: batch b holds ceil/floor(photons / batches)
-    counts = np.full(batches, photons // batches, dtype=np.float64)
-    counts[: photons % batches] += 1
     estimates = per_batch / counts[:, None, None]
     mean = per_batch.sum(axis=0) / photons
     stderr = estimates.std(axis=0, ddof=1) / math.sqrt(batches)
     return mean, stderr
 
 
-def _assemble(images, totals, photons, batches, scene, medium, settings, plan, skipped, backend,
-              seconds) -> SlabRender:
+def _assemble(images, totals, counts, photons, batches, scene, medium, settings, plan, skipped,
+              backend, seconds) -> SlabRender:
     shape = scene.image_shape
     radiance = stderr = exit_radiance = exit_stderr = None
     if settings.image:
-        radiance, stderr = _batch_mean_and_error(images["nee"], photons, batches, shape)
+        radiance, stderr = _batch_mean_and_error(images["nee"], photons, batches, shape, counts)
         if plan.exit_tally:
-            exit_radiance, exit_stderr = _batch_mean_and_error(images["exit"], photons, batches, shape)
-    events, refl, trans, absorbed, lost, roulette, refl2, trans2 = totals
+            exit_radiance, exit_stderr = _batch_mean_and_error(images["exit"], photons, batches, shape,
+                                                              counts)
+    events, refl, trans, absorbed, lost, roulette, culled, refl2, trans2 = totals
 
     def stderr_of(total, total_sq):
         mean = total / photons
         return math.sqrt(max(total_sq / photons - mean * mean, 0.0) / max(photons - 1, 1))
 
     settings_dict = {k: getattr(settings, k) for k in settings.__dataclass_fields__}
+    skipped = list(skipped)
+    if plan.importance:
+        skipped.append(
+            f"{int(culled):,} of {int(photons):,} photons ({culled / photons:.1%}) ended by importance "
+            f"roulette once their bound on the remaining contribution to the image, w exp(-d / "
+            f"{1.0 / plan.importance_inv_length:.3g} mm) with d the distance to the "
+            f"{plan.importance_radius:.3g} mm region about the entry point, fell below "
+            f"{plan.importance_weight / plan.entry_weight:g} of an entering photon's (unbiased: "
+            f"survivors carry the weight)")
     return SlabRender(
         radiance=radiance,
         stderr=stderr,
@@ -653,7 +865,8 @@ def _assemble(images, totals, photons, batches, scene, medium, settings, plan, s
         absorbed=float(absorbed) / photons,
         lost=float(lost) / photons,
         roulette=float(roulette) / photons,
-        skipped=list(skipped),
+        culled=int(culled),
+        skipped=skipped,
         backend=backend,
         scene=scene.to_dict(),
         medium=medium.to_dict(),
