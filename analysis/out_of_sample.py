@@ -33,7 +33,7 @@ import numpy as np
 from analysis.mds import classical_mds
 from analysis.procrustes import procrustes_superimpose
 
-__all__ = ["gower_placement", "LearnedMetricPlacer"]
+__all__ = ["gower_placement", "LearnedMetricPlacer", "place_by_rendering"]
 
 
 def gower_placement(member_coordinates, member_sq_distances, new_sq_distances) -> np.ndarray:
@@ -112,6 +112,19 @@ class LearnedMetricPlacer:
         fit = procrustes_superimpose(self.embedding, self.learned_embedding, allow_reflection=True)
         self._rotation, self._scale, self._translation = fit.rotation, fit.scale, fit.translation
 
+    @classmethod
+    def from_embedding(cls, data: dict) -> "LearnedMetricPlacer":
+        """From an embedding data file's contents (``analysis.study_report.read_embedding``)."""
+        from renderer.phase import parse_phase
+
+        metric = data.get("learned_metric")
+        if not metric:
+            raise ValueError("this embedding file has no learned metric (made before it was added: rerun "
+                             "`slabfit study report` on its study)")
+        phases = [parse_phase(p["phase"]) for p in data["points"]]
+        return cls(phases, np.array([p["base"] for p in data["points"]]), np.asarray(metric["matrix"]),
+                   int(metric["theta_bins"]), float(metric["table_scale"]))
+
     def features(self, phases) -> np.ndarray:
         from analysis.study import tabulate_phase_functions
 
@@ -124,3 +137,40 @@ class LearnedMetricPlacer:
         d2 = np.sum((f[:, None, :] - self._members[None, :, :]) ** 2, axis=-1)
         learned = gower_placement(self.learned_embedding, self._d2, d2)
         return self._scale * learned @ self._rotation.T + self._translation
+
+
+def place_by_rendering(study_dir, phases, workers: int = 1) -> np.ndarray:
+    """(m, 2) positions of ``phases`` in a study's base embedding by rendering them (the check of issue 6).
+
+    Each phase function is rendered in the study's base scene with the study's
+    settings (cached in the study's render cache), its cube-root distances to
+    every member's render on the scene's foreground are computed, and Gower's
+    formula places it among the members' MDS coordinates.
+    """
+    import json
+    from pathlib import Path
+
+    from analysis.image_metrics import distance_matrix
+    from analysis.render_farm import RenderCache, RenderTask, run_farm
+    from analysis.study_config import StudyConfig
+
+    folder = Path(study_dir)
+    study = json.loads((folder / "study.json").read_text())
+    config = StudyConfig.from_dict(study["config"])
+    base = config.scene(config.base_scene)
+    cache = RenderCache(folder / "renders")
+    specs = [p.to_spec() for p in phases]
+    tasks = [RenderTask(base, spec, config.render) for spec in specs]
+    run_farm(tasks, cache, workers=workers, mesh_dir=str(folder / "meshes"))
+    members = [RenderTask(base, spec, config.render) for spec in study["phases"]]
+    with np.load(folder / "data" / "masks.npz") as masks:
+        mask = np.asarray(masks[config.base_scene])
+    with np.load(folder / "data" / "distances.npz") as data:
+        d_members = np.asarray(data[f"{config.base_scene}/cube_root"], dtype=np.float64)
+    member_images = [cache.get(t.key()) for t in members]
+    out = []
+    for task in tasks:
+        d = distance_matrix(np.stack([cache.get(task.key())] + member_images), "cube_root", mask)[0, 1:]
+        out.append(d * d)
+    coords = np.asarray(study["embeddings"]["cube_root"][config.base_scene], dtype=np.float64)
+    return gower_placement(coords, d_members ** 2, np.array(out))

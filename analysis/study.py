@@ -333,7 +333,8 @@ def analyse_study(config: StudyConfig, distances: dict, provenance: dict | None 
 def _metric_learning(config: StudyConfig, phases, d_image: np.ndarray, image_embedding: np.ndarray) -> dict:
     """Sec. 7.2 and Fig. 10: ITML on tabulated phase functions against plain L2."""
     table, theta_deg = tabulate_phase_functions(phases, config.analysis.itml_theta_bins)
-    x = table / float(np.sqrt(np.mean(table * table)))  # unit RMS: ITML's identity prior on a sane scale
+    table_scale = float(np.sqrt(np.mean(table * table)))
+    x = table / table_scale  # unit RMS: ITML's identity prior on a sane scale
     pairs, labels = pairs_from_distances(d_image, fraction=config.analysis.itml_pair_fraction,
                                          seed=config.analysis.seed)
     learned = itml(x, pairs, labels, max_sweeps=config.analysis.itml_max_sweeps)
@@ -342,6 +343,7 @@ def _metric_learning(config: StudyConfig, phases, d_image: np.ndarray, image_emb
     d_learned = cdist(y, y)
     d_l2 = cdist(x, x)
     out = {"theta_deg": theta_deg.tolist(), "diagonal": np.diag(learned.matrix).tolist(),
+           "matrix": learned.matrix.tolist(), "table_scale": table_scale,
            "itml": {"iterations": learned.iterations, "converged": learned.converged,
                     "satisfied": learned.satisfied, "constraints": int(len(pairs))}}
     c2 = np.array([p.C2 for p in phases])

@@ -286,6 +286,11 @@ def embedding_data(result: StudyResult) -> dict:
         "r_C2_vertical": result.checks["base"]["r_C2_vertical"],
         "r_D_C_horizontal": result.checks["base"]["r_D_C_horizontal"],
         "points": points,
+        # the learned phase-function metric (Sec. 7.2) for placement without rendering (analysis.out_of_sample)
+        "learned_metric": None if not result.metric_learning or "matrix" not in result.metric_learning else {
+            "theta_bins": len(result.metric_learning["theta_deg"]),
+            "table_scale": result.metric_learning["table_scale"],
+            "matrix": result.metric_learning["matrix"]},
     }
 
 

@@ -54,3 +54,38 @@ def test_gower_refuses_mismatched_or_non_finite_input(rng):
         gower_placement(x, d2, np.full(5, np.nan))
     with pytest.raises(ValueError, match="degenerate"):
         gower_placement(np.column_stack([x[:, 0], np.zeros(5)]), d2, d2[0])
+
+
+@pytest.mark.slow
+def test_learned_metric_placement_agrees_with_placement_by_rendering(mi, tmp_path):
+    """A small study; members placed through the learned metric land near their embedded positions,
+    and new phase functions land near where rendering them puts them (tolerances: measured, stated)."""
+    from analysis.out_of_sample import LearnedMetricPlacer, place_by_rendering
+    from analysis.procrustes import procrustes_distance
+    from analysis.study import run_study
+    from analysis.study_config import StudyConfig
+    from analysis.study_report import read_embedding
+    from renderer.phase import parse_phase
+    from tests.test_study_pipeline import SMALL_RENDER, _config_dict
+
+    config = StudyConfig.from_dict(_config_dict(count=16, scenes=("base",),
+                                                render={**SMALL_RENDER, "width": 24, "height": 24, "spp": 32}))
+    study = tmp_path / "study"
+    result = run_study(config, study, workers=1)
+    placer = LearnedMetricPlacer.from_embedding(read_embedding(study / "embedding.json"))
+    members = placer.place(placer.phases)
+    # members: the learned metric's own embedding superimposed on the image one (Fig. 10's distance)
+    fig10 = result.metric_learning["learned"]["procrustes"]
+    assert procrustes_distance(placer.embedding, members, allow_reflection=True) == pytest.approx(fig10, abs=0.05)
+    new = [parse_phase(s) for s in ("hg:0.3", "0.9*vmf:30+0.1*hg:-0.3", "0.6*hg:0.8+0.4*iso")]
+    learned = placer.place(new)
+    rendered = place_by_rendering(study, new)
+    size = np.sqrt(np.mean(np.sum((placer.embedding - placer.embedding.mean(axis=0)) ** 2, axis=1)))
+    error = np.linalg.norm(learned - rendered, axis=1) / size
+    # in units of the embedding's RMS radius; bounded by the learned metric's own misfit (fig10).
+    # Measured on this 16-member, 24x24-pixel study: fig10 0.63, errors 0.49-0.66 (the paper's
+    # full study has fig10 0.34: a better metric gives a proportionally better placement)
+    assert np.all(np.isfinite(error)) and np.median(error) < max(0.6, 2.0 * fig10), (error, fig10)
+    # a member placed by rendering is exactly its embedded position (Gower reproduces MDS members)
+    again = place_by_rendering(study, placer.phases[:3])
+    assert np.allclose(again, placer.embedding[:3], atol=1e-6 * size)
