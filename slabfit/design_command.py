@@ -65,7 +65,22 @@ def add_place_parser(sub) -> None:
                        help="plot of the space with the point, its posterior cloud and its neighbours")
     place.add_argument("--regions", metavar="FIG11.png",
                        help="Fig. 11 analogue: where each family lands, with the point")
+    place.add_argument("--embedding", metavar="EMBEDDING.json",
+                       help="a study's embedding data file (default: the shipped one, if any)")
     place.add_argument("--json", action="store_true", help="print JSON")
+
+
+def _sample_phases(best: dict, cloud: dict | None) -> list | None:
+    """The posterior's parameter samples as phase functions (None when the fit kept none)."""
+    from renderer.phase.families import family
+
+    if not cloud:
+        return None
+    fam = family(best["family"], fit_medium=False)
+    names = fam.names
+    if not all(n in cloud for n in names):
+        return None
+    return [fam.phase([cloud[n][i] for n in names]) for i in range(len(cloud[names[0]]))]
 
 
 def run_place(args) -> int:
@@ -75,7 +90,7 @@ def run_place(args) -> int:
     from renderer.phase import parse_phase
 
     source = Path(args.source)
-    intervals, cloud = None, None
+    intervals, cloud, best = None, None, None
     if source.suffix.lower() == ".json" and source.is_file():
         try:
             best = json.loads(source.read_text())["best"]
@@ -86,12 +101,21 @@ def run_place(args) -> int:
         cloud = (best.get("posterior") or {}).get("samples")
     else:
         phase = parse_phase(args.source)
-    if cloud:  # the posterior's samples: the point is their median, with intervals (Sec. 7.1 axes)
-        dc = [max(float(d), 1.0) for d in cloud["D_C"]]
-        placement = place(phase, mean_cosine_samples=cloud["mean_cosine"],
-                          second_moment_samples=[1.0 - 1.0 / (d * d) for d in dc])
-    else:
-        placement = place(phase)
+    embedding = args.embedding
+    if embedding is not None and not Path(embedding).is_file():
+        raise InputError(f"{embedding}: no such embedding file")
+    try:
+        if cloud:  # the posterior's samples: the point is their median, with intervals (Sec. 7.1 axes)
+            dc = [max(float(d), 1.0) for d in cloud["D_C"]]
+            placement = place(phase, mean_cosine_samples=cloud["mean_cosine"],
+                              second_moment_samples=[1.0 - 1.0 / (d * d) for d in dc], embedding_file=embedding,
+                              sample_phases=_sample_phases(best, cloud))
+        else:
+            placement = place(phase, embedding_file=embedding)
+    except ValueError as err:
+        if embedding is None:
+            raise
+        raise InputError(f"{embedding}: {err}") from None
     result = placement.to_dict()
     if intervals:
         result["posterior_intervals"] = intervals
@@ -112,6 +136,15 @@ def run_place(args) -> int:
         lo, hi = intervals["interval95"]["C2"]
         dlo, dhi = intervals["interval95"]["D_C"]
         print(f"  95 %: C-bar^2 [{lo:.4f}, {hi:.4f}], D_C [{dlo:.4f}, {dhi:.4f}]")
+    if placement.embedding:
+        e = placement.embedding
+        where = f"  in the study's embedding ({e['method']}): horizontal {e['position'][0]:.4f}, " \
+                f"vertical {e['position'][1]:.4f}"
+        if "interval95" in e:
+            where += "; 95 %: " + ", ".join(f"{k} [{lo:.4f}, {hi:.4f}]" for k, (lo, hi) in e["interval95"].items())
+        print(where)
+        print("  nearest embedded members: " + "; ".join(
+            f"{n['phase']} ({n['distance']:.3f})" for n in e["neighbours"]))
     print("  reachable by: " + ", ".join(placement.reachable_families))
     print("  nearest study phase functions: " + "; ".join(
         f"{n['phase']} ({n['distance']:.3f})" for n in placement.neighbours))

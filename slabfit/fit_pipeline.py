@@ -122,9 +122,9 @@ def fit_photo(measurement, names: list[str], *, fit_medium: bool = False, photon
         report.best["posterior"] = {k: getattr(post, k) for k in (
             "median", "tau", "acceptance", "effective_samples", "converged", "design_renders",
             "verified_log_likelihood", "seconds", "notes")}
-        # a thinned cloud of the axes for the appearance-space plot (`slabfit place fit.json --png`)
+        # a thinned cloud (parameters and axes) for `slabfit place fit.json`
         keep = slice(None, None, max(1, len(post.samples["C2"]) // 500))
-        report.best["posterior"]["samples"] = {k: post.samples[k][keep] for k in ("mean_cosine", "C2", "D_C")}
+        report.best["posterior"]["samples"] = {k: v[keep] for k, v in post.samples.items()}
         report.timings["posterior_seconds"] = post.seconds
     return FitOutcome(report=report, contours=contours, posterior=post)
 

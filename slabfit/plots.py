@@ -113,7 +113,12 @@ def plot_appearance_space(placement, label: str, path, cloud=None) -> Path:
 
     members = study_phase_functions()
     vmf_forward = [isinstance(m.first if isinstance(m, Mixture) else m, VonMisesFisher) for m in members]
-    fig, ax = plt.subplots(figsize=(6.4, 5.2))
+    embedded = placement.embedding
+    if embedded:
+        fig, (ax, ax2) = plt.subplots(1, 2, figsize=(12, 5.2))
+        _embedding_panel(ax2, embedded, label)
+    else:
+        fig, ax = plt.subplots(figsize=(6.4, 5.2))
     for flag, colour, name in ((False, "tab:blue", "HG-forward"), (True, "tab:red", "vMF-forward")):
         sel = [m for m, v in zip(members, vmf_forward) if v == flag]
         ax.plot([m.D_C for m in sel], [m.C2 for m in sel], ".", ms=4, color=colour, alpha=0.4,
@@ -136,6 +141,28 @@ def plot_appearance_space(placement, label: str, path, cloud=None) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return Path(path)
+
+
+def _embedding_panel(ax, embedded: dict, label: str) -> None:
+    """The study's embedding (members coloured by C-bar^2), the placed point and its posterior cloud."""
+    from analysis.study_report import read_embedding
+
+    data = read_embedding(embedded["file"])
+    xy = np.array([p["base"] for p in data["points"]])
+    sc = ax.scatter(xy[:, 0], xy[:, 1], c=[p["C2"] for p in data["points"]], cmap="viridis", s=14,
+                    vmin=0, vmax=1, label=f"study members ({len(xy)})")
+    plt.colorbar(sc, ax=ax, label="C-bar^2")
+    if embedded.get("samples"):
+        cloud = np.asarray(embedded["samples"])
+        ax.plot(cloud[:, 0], cloud[:, 1], ".", ms=2, color="darkorange", alpha=0.35, label="posterior samples")
+    for n in embedded["neighbours"]:
+        ax.plot(*n["position"], "o", mfc="none", mec="k", ms=8)
+    ax.plot(*embedded["position"], "*", ms=16, color="gold", mec="k", label=label[:40])
+    config = data.get("provenance", {}).get("config", "?")
+    ax.set_title(f"study embedding ({config}, {data.get('metric', '')} metric; learned metric + Gower)", fontsize=9)
+    ax.set_xlabel("horizontal (sharpness)")
+    ax.set_ylabel("vertical (diffusion)")
+    ax.legend(fontsize=7)
 
 
 def plot_family_regions(path, point=None, samples: int = 2048) -> Path:

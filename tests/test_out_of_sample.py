@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from scipy.spatial.distance import cdist
@@ -56,22 +58,33 @@ def test_gower_refuses_mismatched_or_non_finite_input(rng):
         gower_placement(np.column_stack([x[:, 0], np.zeros(5)]), d2, d2[0])
 
 
-@pytest.mark.slow
-def test_learned_metric_placement_agrees_with_placement_by_rendering(mi, tmp_path):
-    """A small study; members placed through the learned metric land near their embedded positions,
-    and new phase functions land near where rendering them puts them (tolerances: measured, stated)."""
-    from analysis.out_of_sample import LearnedMetricPlacer, place_by_rendering
-    from analysis.procrustes import procrustes_distance
+@pytest.fixture(scope="module")
+def small_study(tmp_path_factory):
+    """A 16-member, one-scene study at 24x24 pixels (seconds), with its embedding file."""
+    from renderer.backend import select_backend
+
+    if select_backend().name == "numpy":
+        pytest.skip("the study renders with Mitsuba's vectorised variants (a JIT backend)")
     from analysis.study import run_study
     from analysis.study_config import StudyConfig
-    from analysis.study_report import read_embedding
-    from renderer.phase import parse_phase
     from tests.test_study_pipeline import SMALL_RENDER, _config_dict
 
     config = StudyConfig.from_dict(_config_dict(count=16, scenes=("base",),
                                                 render={**SMALL_RENDER, "width": 24, "height": 24, "spp": 32}))
-    study = tmp_path / "study"
-    result = run_study(config, study, workers=1)
+    study = tmp_path_factory.mktemp("small") / "study"
+    return study, run_study(config, study, workers=1)
+
+
+@pytest.mark.slow
+def test_learned_metric_placement_agrees_with_placement_by_rendering(small_study):
+    """Members placed through the learned metric land near their embedded positions,
+    and new phase functions land near where rendering them puts them (tolerances: measured, stated)."""
+    from analysis.out_of_sample import LearnedMetricPlacer, place_by_rendering
+    from analysis.procrustes import procrustes_distance
+    from analysis.study_report import read_embedding
+    from renderer.phase import parse_phase
+
+    study, result = small_study
     placer = LearnedMetricPlacer.from_embedding(read_embedding(study / "embedding.json"))
     members = placer.place(placer.phases)
     # members: the learned metric's own embedding superimposed on the image one (Fig. 10's distance)
@@ -89,3 +102,29 @@ def test_learned_metric_placement_agrees_with_placement_by_rendering(mi, tmp_pat
     # a member placed by rendering is exactly its embedded position (Gower reproduces MDS members)
     again = place_by_rendering(study, placer.phases[:3])
     assert np.allclose(again, placer.embedding[:3], atol=1e-6 * size)
+
+
+@pytest.mark.slow
+def test_place_cli_reports_the_embedding_position_and_the_posterior_interval_there(small_study, tmp_path, capsys):
+    from slabfit.cli import main
+
+    study, _ = small_study
+    embedding = str(study / "embedding.json")
+    assert main(["place", "hg:0.6", "--embedding", embedding, "--json"]) == 0
+    single = json.loads(capsys.readouterr().out)["embedding"]
+    assert len(single["position"]) == 2 and len(single["neighbours"]) == 5
+    rng = np.random.default_rng(4)
+    g = np.clip(rng.normal(0.6, 0.02, 200), 0.0, 0.99)
+    best = {"family": "hg", "phase": "hg:0.6", "mean_cosine": 0.6, "C2": 0.36, "D_C": float(np.sqrt(3 / 1.28)),
+            "posterior": {"samples": {"g": g.tolist(), "mean_cosine": g.tolist(), "C2": (g * g).tolist(),
+                                      "D_C": np.sqrt(3.0 / (2.0 * (1.0 - g * g))).tolist()}}}
+    (tmp_path / "fit.json").write_text(json.dumps({"best": best}))
+    png = tmp_path / "space.png"
+    assert main(["place", str(tmp_path / "fit.json"), "--embedding", embedding, "--json", "--png", str(png)]) == 0
+    placed = json.loads(capsys.readouterr().out)["embedding"]
+    assert len(placed["samples"]) == 200
+    for k, axis in enumerate(("horizontal", "vertical")):
+        lo, hi = placed["interval95"][axis]
+        assert lo <= single["position"][k] <= hi
+    assert png.stat().st_size > 30_000
+    assert main(["place", "hg:0.6", "--embedding", str(tmp_path / "nope.json")]) == 2
