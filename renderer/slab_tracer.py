@@ -13,25 +13,39 @@ from the laser can. Each photon
    reflectance or transmittance) and the photon continues mirrored with
    weight R (total internal reflection: R = 1);
 3. adds its estimate of the radiance leaving the top face along +z: by
-   default a track-length estimate along each free flight,
-   ``int sigma_s p(d . z) w exp(-sigma_t |z(t)|) dt * T(0) / n^2 / A_pix``
-   sampled at a few points per flight (see ``_deposit_track``), or the
-   classical next-event estimate at each scattering vertex,
+   default the expected value, over the flight's length, of a track-length
+   estimate, ``int_0^{L_face} sigma_s p(d . z) w exp(-sigma_t t)
+   exp(-sigma_t |z(t)|) dt * T(0) / n^2 / A_pix`` along the ray to the next
+   face; or the track-length estimate along the realised flight
+   (``estimator="track"``); either sampled at a few points per flight (see
+   ``_deposit_track``), with Russian roulette on exponentially small deposits;
+   or the classical next-event estimate at each scattering vertex,
    ``w * albedo * p(d . z) * exp(-sigma_t |z|) * T(0) / n^2 / A_pix``; T(0)
    is the normal-incidence Fresnel transmittance and 1/n^2 the radiance
    change across the boundary. At a scattering vertex the weight is
    multiplied by the albedo (implicit absorption) and the photon scatters
    with the phase function's inverse-CDF sampler;
-4. plays Russian roulette below 1e-3 of its entry weight (unbiased).
+4. plays Russian roulette below 1e-3 of its entry weight, and where a bound
+   on its remaining contribution to the image, ``w exp(-d / delta)`` (d the
+   distance to the field of view's disk, delta the diffusion length), falls
+   below ``importance_floor`` of an entering photon's (unbiased: survivors
+   carry the weight; soap's photons then make ~37 scattering events instead
+   of ~290, most of the dropped ones far outside the glow).
+
+On Dr.Jit each SIMD lane traces ``lane_photons`` photons one after another,
+so a lane whose photon ended does not idle while a long walk in its packet
+finishes.
 
 Units: radiance per unit incident laser power, 1/(mm^2 sr).
 
 Skipping what a scene does not need (reported in ``SlabRender.skipped``):
 the bottom face when the slab is optically semi-infinite (photons below
 ln(1/tol) diffusion lengths are dropped instead of traced to it); photons
-that wander ln(1/tol) diffusion lengths beyond the field of view; the image
-itself when only the energy tallies are wanted; colour channels (one
-wavelength) and polarisation (unpolarised Fresnel).
+that wander ln(1/tol) diffusion lengths beyond the field of view; photons and
+deposits whose remaining contribution is below the noise (the two
+roulettes, unbiased; ``SlabRender.culled`` counts the photons the importance
+roulette ended); the image itself when only the energy tallies are wanted;
+colour channels (one wavelength) and polarisation (unpolarised Fresnel).
 
 A second, independent estimator of the same image (``exit_cone_deg``): tally
 photons leaving the top face within a small cone about +z,
@@ -97,10 +111,11 @@ class TracerSettings:
     chunk_photons : int
         Photons traced at once (bounds memory).
     estimator : {"track", "expected", "collision"}
-        How the camera image is estimated: "track" integrates the emission
-        along every free flight with ``track_samples`` importance-sampled
-        points (default; several times less noise per second); "expected"
-        integrates it along the whole ray to the next face, weighted by the
+        How the camera image is estimated: "expected" (default) and "track"
+        integrate the emission with ``track_samples`` importance-sampled
+        points per flight (several times less noise per second than
+        "collision"): "track" along the realised free flight, "expected"
+        along the whole ray to the next face, weighted by the
         probability exp(-sigma_t t) that the flight gets that far (the
         expected value of "track" given the flight's start and direction, so
         the flight's random length adds no noise); "collision" is the
@@ -348,6 +363,9 @@ def _plan(scene: SlabScene, medium: Medium, settings: TracerSettings) -> tuple[_
                        f"ln(1/{tol:g}) diffusion lengths) dropped")
     if not settings.image:
         skipped.append("camera image: only energy tallies computed")
+    if settings.image and settings.deposit_floor > 0.0 and settings.estimator != "collision":
+        skipped.append(f"deposits of flights whose share is below {settings.deposit_floor:g} of an "
+                       "entering photon's one-mean-free-path share: Russian roulette (unbiased)")
     importance = settings.image and settings.importance_floor > 0.0 and math.isfinite(delta)
     importance_radius = 0.0
     if importance:
@@ -398,9 +416,10 @@ def _plan(scene: SlabScene, medium: Medium, settings: TracerSettings) -> tuple[_
         importance_inv_length=1.0 / delta if importance else 0.0,
         importance_radius=importance_radius,
         importance_weight=settings.importance_floor * (1.0 - entry_reflectance),
-        deposit_min=(settings.deposit_floor * (1.0 - entry_reflectance) * medium.albedo
-                     * (1.0 - normal_incidence_reflectance(n, 1.0)) / (n * n) / area
-                     / (4.0 * math.pi * max(int(settings.track_samples), 1))),
+        deposit_min=0.0 if settings.estimator == "collision" else (
+            settings.deposit_floor * (1.0 - entry_reflectance) * medium.albedo
+            * (1.0 - normal_incidence_reflectance(n, 1.0)) / (n * n) / area
+            / (4.0 * math.pi * max(int(settings.track_samples), 1))),
     )
     return plan, skipped
 
