@@ -30,9 +30,8 @@ def _queue_with(sessions, n_jobs: int) -> list[str]:
     return ids
 
 
-def test_concurrent_claims_give_every_job_to_exactly_one_worker(tmp_path):
-    engine, sessions = connect(f"sqlite:///{tmp_path / 'q.sqlite'}")
-    ids = _queue_with(sessions, 30)
+def claim_concurrently(sessions, workers: int = 4) -> dict[str, list[str]]:
+    """Job id -> the workers that claimed it, with ``workers`` threads claiming until the queue is empty."""
     claimed: dict[str, list[str]] = {}
     lock = threading.Lock()
 
@@ -45,11 +44,18 @@ def test_concurrent_claims_give_every_job_to_exactly_one_worker(tmp_path):
             with lock:
                 claimed.setdefault(job.id, []).append(name)
 
-    threads = [threading.Thread(target=worker, args=(f"w{i}",)) for i in range(4)]
+    threads = [threading.Thread(target=worker, args=(f"w{i}",)) for i in range(workers)]
     for t in threads:
         t.start()
     for t in threads:
         t.join()
+    return claimed
+
+
+def test_concurrent_claims_give_every_job_to_exactly_one_worker(tmp_path):
+    engine, sessions = connect(f"sqlite:///{tmp_path / 'q.sqlite'}")
+    ids = _queue_with(sessions, 30)
+    claimed = claim_concurrently(sessions)
     assert sorted(claimed) == sorted(ids)
     assert all(len(v) == 1 for v in claimed.values())
     engine.dispose()

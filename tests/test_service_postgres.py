@@ -14,13 +14,11 @@ import pwd
 import shutil
 import subprocess
 import tempfile
-import threading
 from pathlib import Path
 
 import pytest
 
 from slabfit.service.database import connect
-from slabfit.service.job_queue import claim
 from tests.service_harness import SAMPLES, Service, tiny_settings, upload, wait_for_job
 
 
@@ -65,27 +63,12 @@ def postgres_url():
 
 
 def test_concurrent_claims_on_postgres_give_each_job_once(postgres_url):
-    from tests.test_service_jobs import _queue_with
+    from tests.test_service_jobs import _queue_with, claim_concurrently
 
     engine, sessions = connect(postgres_url)
     ids = _queue_with(sessions, 20)
-    claimed, lock = [], threading.Lock()
-
-    def worker(name):
-        while True:
-            with sessions() as s:
-                job = claim(s, name, lease_seconds=60, max_attempts=3)
-            if job is None:
-                return
-            with lock:
-                claimed.append(job.id)
-
-    threads = [threading.Thread(target=worker, args=(f"w{i}",)) for i in range(4)]
-    for t in threads:
-        t.start()
-    for t in threads:
-        t.join()
-    assert sorted(claimed) == sorted(ids)
+    claimed = claim_concurrently(sessions)
+    assert sorted(claimed) == sorted(ids) and all(len(v) == 1 for v in claimed.values())
     engine.dispose()
 
 
