@@ -16,7 +16,13 @@ the raw numbers in ``slab_tracer.json``) and ``slab_tracer.png``:
 3. **The product's default scene** (``SlabScene()``: 256 x 256 pixels of
    0.1 mm, ior 1.5, 40 mm, 0.1 mm beam at 45 degrees) with soap (sigma_s
    0.99, sigma_a 0.01 per mm, HG g = 0.5): the time for the tracer to reach a
-   2 % RMS relative error in the glow.
+   2 % RMS relative error in the glow (issue 3's goal: under 2 s on 2
+   cores), for the tracer's defaults and for the plain tracer (``PLAIN``:
+   the variance reduction off, the defaults before it), interleaved in one
+   shuffled order, ``--repeats`` seeds per budget, medians.
+
+The index-matched series also runs the plain tracer, so each run measures
+the gain of the variance reduction at equal error twice.
 
 The error against a reference includes the reference's own noise; it is
 removed in quadrature (``sqrt(e^2 - e_ref^2)``, with e_ref the RMS of the
@@ -69,21 +75,29 @@ INDEX_MATCHED_SCENE = SlabScene(thickness_mm=40.0, ior=1.0, incidence_deg=45.0, 
 INDEX_MATCHED_MEDIUM = Medium(1.0, 0.05, "hg:0.5")
 SOAP_SCENE = SlabScene()
 SOAP_MEDIUM = Medium(0.99, 0.01, "hg:0.5")
+#: The tracer without its variance reduction (its defaults before issue 3's speed work).
+PLAIN = {"estimator": "track", "importance_floor": 0.0, "deposit_floor": 0.0, "lane_photons": 1}
 
-#: Budgets of each mode. Soap costs ~290 scattering events per photon and its
-#: 2 % error ~1.3 million photons; its reference has 2 (quick) or 8 (full)
-#: million. Quick mode takes about 9 minutes on 2 cores, full about 25.
+#: Budgets of each mode. The plain tracer's soap photons make ~290 scattering
+#: events and 2 % takes it ~1.3 million photons (its budgets stop at half
+#: that, the rest is interpolated by its cost model); the defaults' make ~37.
+#: The references use the defaults. Quick mode takes about 15 minutes on 2
+#: shared cores, full about 40.
 PLANS = {
     "quick": {"tracer_photons": [2**k for k in range(10, 20)],
+              "plain_photons": [2**k for k in range(10, 20)],
               "volpath_spp": [2**k for k in range(4, 13)],
               "reference_photons": 2**23,
               "soap_photons": [2**k for k in range(15, 22)],
-              "soap_reference_photons": 2**21},
+              "soap_plain_photons": [2**k for k in range(15, 20)],
+              "soap_reference_photons": 2**23},
     "full": {"tracer_photons": [2**k for k in range(10, 22)],
+             "plain_photons": [2**k for k in range(10, 21)],
              "volpath_spp": [2**k for k in range(4, 15)],
              "reference_photons": 2**25,
-             "soap_photons": [2**k for k in range(15, 22)],
-             "soap_reference_photons": 2**23},
+             "soap_photons": [2**k for k in range(15, 23)],
+             "soap_plain_photons": [2**k for k in range(15, 21)],
+             "soap_reference_photons": 2**24},
 }
 
 
@@ -204,11 +218,14 @@ def _median_rows(runs: list[dict], key: str) -> list[dict]:
     return rows
 
 
-def _one_tracer_run(scene, medium, photons, seed, reference, mask) -> dict:
-    result = render_slab(scene, medium, TracerSettings(photons=photons, seed=seed))
+def _one_tracer_run(scene, medium, photons, seed, reference, mask, method="tracer") -> dict:
+    extra = PLAIN if method == "plain" else {}
+    result = render_slab(scene, medium, TracerSettings(photons=photons, seed=seed, **extra))
     error = rms_relative_error(result.radiance, reference.radiance, reference.stderr, mask)
-    return {"method": "tracer", "photons": photons, "seed": seed, "seconds": result.seconds,
-            "error": error["corrected"], "error_raw": error["raw"], "events": result.events,
+    own = float(np.sqrt(np.mean((result.stderr[mask] / reference.radiance[mask]) ** 2)))
+    return {"method": method, "photons": photons, "seed": seed, "seconds": result.seconds,
+            "error": error["corrected"], "error_raw": error["raw"], "error_own_stderr": own,
+            "events": result.events, "culled": result.culled,
             "events_per_second": result.events_per_second, "load_1min": os.getloadavg()[0]}
 
 
@@ -220,31 +237,31 @@ def _one_volpath_run(scene, medium, spp, seed, reference, mask) -> dict:
 
 
 def interleaved_series(scene, medium, tracer_budgets, volpath_budgets, repeats, reference,
-                       log) -> tuple[list[dict], list[dict]]:
-    """Tracer and volpath runs at every budget, ``repeats`` seeds each, in a shuffled order.
+                       log, plain_budgets=()) -> tuple[list[dict], list[dict], list[dict]]:
+    """Tracer, plain-tracer and volpath runs at every budget, ``repeats`` seeds each, shuffled.
 
     The order of all (method, budget, seed) runs is shuffled with a fixed seed,
-    so that whatever else the shared machine is doing slows both methods alike
-    instead of one whole series.
+    so that whatever else the shared machine is doing slows all methods alike
+    instead of one whole series. Returns (tracer, volpath, plain) runs.
     """
     mask = glow_mask(reference.radiance)
     jobs = [("tracer", n, 1000 + r) for n in tracer_budgets for r in range(repeats)]
+    jobs += [("plain", n, 1000 + r) for n in plain_budgets for r in range(repeats)]
     jobs += [("volpath", n, 1000 + r) for n in volpath_budgets for r in range(repeats)]
     order = np.random.default_rng(20131101).permutation(len(jobs))
-    tracer_runs, volpath_runs = [], []
+    runs = {"tracer": [], "plain": [], "volpath": []}
     for index in order:
         method, budget, seed = jobs[index]
-        if method == "tracer":
-            run = _one_tracer_run(scene, medium, budget, seed, reference, mask)
-            tracer_runs.append(run)
-            log(f"tracer  {budget:>9} photons  {run['seconds']:8.3f} s  error {run['error']:.4f}"
+        if method in ("tracer", "plain"):
+            run = _one_tracer_run(scene, medium, budget, seed, reference, mask, method)
+            log(f"{method:7} {budget:>9} photons  {run['seconds']:8.3f} s  error {run['error']:.4f}"
                 f"  {run['events_per_second'] / 1e6:.2f} M events/s  load {run['load_1min']:.1f}")
         else:
             run = _one_volpath_run(scene, medium, budget, seed, reference, mask)
-            volpath_runs.append(run)
             log(f"volpath {budget:>9} spp      {run['seconds']:8.3f} s  error {run['error']:.4f}"
                 f"  load {run['load_1min']:.1f}")
-    return tracer_runs, volpath_runs
+        runs[method].append(run)
+    return runs["tracer"], runs["volpath"], runs["plain"]
 
 
 #: Error levels of the equal-error table.
@@ -252,18 +269,22 @@ ERROR_LEVELS = (0.50, 0.30, 0.20, 0.10, 0.05, 0.02)
 
 
 def equal_error_table(tracer_rows, volpath_rows, tracer_model: CostModel,
-                      volpath_model: CostModel) -> list[dict]:
-    """Seconds of each method at common errors, and the ratio tracer / volpath.
+                      volpath_model: CostModel, plain_rows=None, plain_model=None) -> list[dict]:
+    """Seconds of each method at common errors, and the ratios tracer / volpath, plain / tracer.
 
     ``*_measured_s``: interpolated between that method's measured medians (None
     when the error is outside its measured range); ``*_model_s``: from its
     :class:`CostModel` (an extrapolation where the measured value is None).
     """
     table = []
+    methods = [("tracer", tracer_rows, tracer_model), ("volpath", volpath_rows, volpath_model)]
+    if plain_model is not None:
+        methods.append(("plain", plain_rows, plain_model))
     for error in ERROR_LEVELS:
         row = {"error": error}
-        for name, rows, model in (("tracer", tracer_rows, tracer_model),
-                                  ("volpath", volpath_rows, volpath_model)):
+        if plain_model is not None:
+            row["plain_over_tracer_model"] = plain_model.seconds_at(error) / tracer_model.seconds_at(error)
+        for name, rows, model in methods:
             row[f"{name}_measured_s"] = interpolated_seconds(rows, error)
             row[f"{name}_model_s"] = model.seconds_at(error)
         row["ratio_model"] = row["tracer_model_s"] / row["volpath_model_s"]
@@ -273,30 +294,57 @@ def equal_error_table(tracer_rows, volpath_rows, tracer_model: CostModel,
     return table
 
 
-def soap_time_to_target(scene, medium, budgets, reference, log) -> dict:
-    """Photons and seconds for the default scene to reach ``TARGET_ERROR`` (one seed per budget)."""
-    mask = glow_mask(reference.radiance)
-    runs = []
-    for photons in budgets:
-        result = render_slab(scene, medium, TracerSettings(photons=photons, seed=2000 + photons % 997))
-        error = rms_relative_error(result.radiance, reference.radiance, reference.stderr, mask)
-        own = float(np.sqrt(np.mean((result.stderr[mask] / reference.radiance[mask]) ** 2)))
-        runs.append({"photons": photons, "seconds": result.seconds, "error": error["corrected"],
-                     "error_raw": error["raw"], "error_own_stderr": own, "events": result.events,
-                     "events_per_second": result.events_per_second, "load_1min": os.getloadavg()[0]})
-        log(f"soap    {photons:>9} photons  {result.seconds:8.3f} s  error {error['corrected']:.4f}"
-            f" (own stderr {own:.4f})  {result.events_per_second / 1e6:.2f} M events/s")
-    model = fit_cost_model(runs, runs, "photons")
+def _soap_summary(runs: list[dict]) -> dict:
+    """Medians per budget, cost model and the time to ``TARGET_ERROR`` of one soap series."""
+    rows = _median_rows(runs, "photons")
+    for row in rows:
+        group = [r for r in runs if r["photons"] == row["photons"]]
+        row["error_own_stderr"] = float(np.median([r["error_own_stderr"] for r in group]))
+        row["events_per_photon"] = float(np.median([r["events"] / r["photons"] for r in group]))
+    model = fit_cost_model(runs, rows, "photons")
     photons = model.budget_at(TARGET_ERROR)
     events_per_photon = float(np.median([r["events"] / r["photons"] for r in runs]))
-    rates = [r["events_per_second"] for r in runs if r["photons"] in model.budgets]  # no overheads
-    return {"runs": runs, "model": asdict(model),
+    rates = [r["events_per_second"] for r in rows if r["photons"] in model.budgets]  # no overheads
+    return {"runs": runs, "rows": rows, "model": asdict(model),
             "events_per_photon": events_per_photon,
             "seconds_to_target_fastest_rate": photons * events_per_photon / max(rates),
             "seconds_to_target_slowest_rate": photons * events_per_photon / min(rates),
             "seconds_to_target_model": model.seconds_at(TARGET_ERROR),
-            "photons_to_target_model": model.budget_at(TARGET_ERROR),
-            "seconds_to_target_measured": interpolated_seconds(runs, TARGET_ERROR),
+            "photons_to_target_model": photons,
+            "seconds_to_target_measured": interpolated_seconds(rows, TARGET_ERROR),
+            "load_1min_median": float(np.median([r["load_1min"] for r in runs])),
+            "load_1min_range": [float(min(r["load_1min"] for r in runs)),
+                                float(max(r["load_1min"] for r in runs))]}
+
+
+def soap_time_to_target(scene, medium, budgets, plain_budgets, repeats, reference, log) -> dict:
+    """Photons and seconds for the default scene to reach ``TARGET_ERROR``: defaults and plain.
+
+    All (settings, budget, seed) runs in one shuffled order, ``repeats`` seeds
+    per budget; medians per budget, then each series' cost model. The gain is
+    the ratio of their seconds at 2 %, both measured in this run.
+    """
+    mask = glow_mask(reference.radiance)
+    jobs = [("tracer", n, 2000 + r) for n in budgets for r in range(repeats)]
+    jobs += [("plain", n, 2000 + r) for n in plain_budgets for r in range(repeats)]
+    order = np.random.default_rng(20131102).permutation(len(jobs))
+    runs = {"tracer": [], "plain": []}
+    for index in order:
+        method, photons, seed = jobs[index]
+        run = _one_tracer_run(scene, medium, photons, seed, reference, mask, method)
+        runs[method].append(run)
+        log(f"soap {method:6} {photons:>9} photons  {run['seconds']:8.3f} s  error {run['error']:.4f}"
+            f" (own stderr {run['error_own_stderr']:.4f})  {run['events_per_second'] / 1e6:.2f} M events/s"
+            f"  load {run['load_1min']:.1f}")
+    tracer, plain = _soap_summary(runs["tracer"]), _soap_summary(runs["plain"])
+
+    def at_target(summary):
+        measured = summary["seconds_to_target_measured"]
+        return measured if measured is not None else summary["seconds_to_target_model"]
+
+    return {**tracer, "plain": plain,
+            "gain_at_target": at_target(plain) / at_target(tracer),
+            "gain_at_target_model": plain["seconds_to_target_model"] / tracer["seconds_to_target_model"],
             "glow_pixels": int(mask.sum()),
             "reference_photons": reference.photons,
             "reference_seconds": reference.seconds,
@@ -343,6 +391,10 @@ def _fmt_s(seconds: float) -> str:
     return f"{seconds:.3g}"
 
 
+def _settings_text(settings: dict) -> str:
+    return ", ".join(f"{k}={v!r}" for k, v in settings.items())
+
+
 def write_markdown(path: Path, data: dict) -> None:
     p = data["provenance"]
     lines = [
@@ -377,18 +429,27 @@ def write_markdown(path: Path, data: dict) -> None:
         "| method | budget | seconds (median) | RMS rel. error (median) | raw error | M events/s | load |",
         "|---|---:|---:|---:|---:|---:|---:|",
     ]
-    for r in im["tracer_rows"]:
-        lines.append(f"| tracer | {r['photons']:,} photons | {_fmt_s(r['seconds'])} | {r['error']:.4f} | "
-                     f"{r['error_raw']:.4f} | {r['events_per_second'] / 1e6:.2f} | {r['load_1min']:.1f} |")
+    plain_rows = im.get("plain_rows", [])
+    for label, rows in (("tracer", im["tracer_rows"]), ("tracer, plain", plain_rows)):
+        for r in rows:
+            lines.append(f"| {label} | {r['photons']:,} photons | {_fmt_s(r['seconds'])} | {r['error']:.4f} | "
+                         f"{r['error_raw']:.4f} | {r['events_per_second'] / 1e6:.2f} | {r['load_1min']:.1f} |")
     for r in im["volpath_rows"]:
         lines.append(f"| volpath | {r['spp']:,} spp | {_fmt_s(r['seconds'])} | {r['error']:.4f} | "
                      f"{r['error_raw']:.4f} | | {r['load_1min']:.1f} |")
     tm, vm = im["tracer_model"], im["volpath_model"]
+    pm = im.get("plain_model")
     lines += [
+        "",
+        "*tracer*: `TracerSettings()` defaults; *tracer, plain*: the defaults with the variance reduction off "
+        f"(`{_settings_text(im.get('plain_settings', PLAIN))}`, the defaults before it).",
         "",
         f"Cost models (fitted to these runs): tracer error = {tm['k']:.3g} / sqrt(photons) (free slope "
         f"{tm['slope']:.2f} over {tm['budgets'][0]:,} to {tm['budgets'][-1]:,} photons), seconds = "
-        f"{tm['t0_s']:.3g} + {tm['c_s'] * 1e6:.3g} per million photons; volpath error = {vm['k']:.3g} / sqrt(spp) "
+        f"{tm['t0_s']:.3g} + {tm['c_s'] * 1e6:.3g} per million photons; "
+        + (f"plain tracer error = {pm['k']:.3g} / sqrt(photons) (free slope {pm['slope']:.2f}), seconds = "
+           f"{pm['t0_s']:.3g} + {pm['c_s'] * 1e6:.3g} per million photons; " if pm else "")
+        + f"volpath error = {vm['k']:.3g} / sqrt(spp) "
         f"(free slope {vm['slope']:.2f} over {vm['budgets'][0]:,} to {vm['budgets'][-1]:,} spp), seconds = "
         f"{vm['t0_s']:.3g} + {vm['c_s'] * 1e3:.3g} per thousand spp. A slope of -0.50 is the 1/sqrt(N) law.",
         "",
@@ -397,8 +458,8 @@ def write_markdown(path: Path, data: dict) -> None:
         "*measured*: interpolated between the medians above (blank outside a method's measured range);",
         "*model*: from the cost models (extrapolated where *measured* is blank).",
         "",
-        "| RMS rel. error | tracer s (measured) | volpath s (measured) | tracer / volpath (measured) | tracer s (model) | volpath s (model) | tracer / volpath (model) |",
-        "|---:|---:|---:|---:|---:|---:|---:|",
+        "| RMS rel. error | tracer s (measured) | volpath s (measured) | tracer / volpath (measured) | tracer s (model) | volpath s (model) | tracer / volpath (model) | plain s (model) | plain / tracer (model) |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
 
     def cell(value, fmt=_fmt_s):
@@ -407,37 +468,59 @@ def write_markdown(path: Path, data: dict) -> None:
     for r in im["equal_error"]:
         lines.append(f"| {r['error']:.2f} | {cell(r['tracer_measured_s'])} | {cell(r['volpath_measured_s'])} | "
                      f"{cell(r['ratio_measured'], lambda v: f'{v:.2g}')} | {_fmt_s(r['tracer_model_s'])} | "
-                     f"{_fmt_s(r['volpath_model_s'])} | {r['ratio_model']:.2g} |")
+                     f"{_fmt_s(r['volpath_model_s'])} | {r['ratio_model']:.2g} | {cell(r.get('plain_model_s'))} | "
+                     f"{cell(r.get('plain_over_tracer_model'), lambda v: f'{v:.3g}')} |")
     soap = data["soap"]
+    plain = soap.get("plain")
     lines += [
         "",
         "## Default scene with soap: time to 2 % RMS error",
         "",
         f"`SlabScene()` (256 x 256 pixels of 0.1 mm, ior 1.5, 40 mm, beam 0.1 mm at 45 degrees) with sigma_s 0.99, "
         f"sigma_a 0.01 per mm, `hg:0.5`. Glow = {soap['glow_pixels']} pixels; reference "
-        f"{soap['reference_photons']:,} photons (own error {soap['reference_error']:.4f}). One seed per budget.",
+        f"{soap['reference_photons']:,} photons of the defaults (own error {soap['reference_error']:.4f}). "
+        f"The defaults and the plain tracer ran interleaved in one shuffled order, "
+        f"{data['provenance']['repeats']} seeds per budget; medians.",
         "",
-        "| photons | seconds | RMS rel. error | raw error | error from own stderr | M events/s | load |",
-        "|---:|---:|---:|---:|---:|---:|---:|",
+        "| settings | photons | seconds | RMS rel. error | raw error | error from own stderr | events / photon | M events/s | load |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
-    for r in soap["runs"]:
-        lines.append(f"| {r['photons']:,} | {_fmt_s(r['seconds'])} | {r['error']:.4f} | {r['error_raw']:.4f} | "
-                     f"{r['error_own_stderr']:.4f} | {r['events_per_second'] / 1e6:.2f} | {r['load_1min']:.1f} |")
-    sm = soap["model"]
-    measured = soap["seconds_to_target_measured"]
-    lines += [
-        "",
-        f"**2 % RMS error in the glow: {_fmt_s(soap['seconds_to_target_model'])} s, "
-        f"{soap['photons_to_target_model']:,.0f} photons** (cost model: error = {sm['k']:.3g} / sqrt(photons), "
-        f"free slope {sm['slope']:.2f}; seconds = {sm['t0_s']:.3g} + {sm['c_s'] * 1e6:.3g} per million photons)"
-        + (f"; interpolated between the runs: {_fmt_s(measured)} s." if measured is not None
-           else "; no run reached 2 %, so this is an extrapolation."),
-        "",
-        f"The photon count is the robust number. At {soap['events_per_photon']:.0f} scattering events per photon, "
-        f"the fastest and slowest event rates seen in this run (budgets of the error fit) put 2 % at "
-        f"{_fmt_s(soap['seconds_to_target_fastest_rate'])} to {_fmt_s(soap['seconds_to_target_slowest_rate'])} s.",
-        "",
-    ]
+    for label, series in (("defaults", soap), ("plain", plain)):
+        if series is None:
+            continue
+        for r in series.get("rows", series["runs"]):
+            lines.append(f"| {label} | {r['photons']:,} | {_fmt_s(r['seconds'])} | {r['error']:.4f} | "
+                         f"{r['error_raw']:.4f} | {r['error_own_stderr']:.4f} | "
+                         f"{r.get('events_per_photon', r.get('events', 0) / r['photons']):.0f} | "
+                         f"{r['events_per_second'] / 1e6:.2f} | {r['load_1min']:.1f} |")
+    lines.append("")
+    for label, series in (("defaults", soap), ("plain", plain)):
+        if series is None:
+            continue
+        sm = series["model"]
+        measured = series["seconds_to_target_measured"]
+        lines += [
+            f"**{label}: 2 % RMS error in the glow in {_fmt_s(measured if measured is not None else series['seconds_to_target_model'])} s"
+            f"{' (interpolated between the medians)' if measured is not None else ' (cost model; no median reached 2 %)'}, "
+            f"{series['photons_to_target_model']:,.0f} photons** (cost model: error = {sm['k']:.3g} / sqrt(photons), "
+            f"free slope {sm['slope']:.2f}; seconds = {sm['t0_s']:.3g} + {sm['c_s'] * 1e6:.3g} per million photons, "
+            f"i.e. {_fmt_s(series['seconds_to_target_model'])} s at 2 %). {series['events_per_photon']:.0f} scattering "
+            f"events per photon; the fastest and slowest event rates of the error-fit budgets put 2 % at "
+            f"{_fmt_s(series['seconds_to_target_fastest_rate'])} to {_fmt_s(series['seconds_to_target_slowest_rate'])} s"
+            + (f"; load {series['load_1min_median']:.1f} (median, range {series['load_1min_range'][0]:.1f}-"
+               f"{series['load_1min_range'][1]:.1f})." if "load_1min_median" in series else "."),
+            "",
+        ]
+    if plain is not None:
+        target = soap["seconds_to_target_measured"] or soap["seconds_to_target_model"]
+        verdict = ("met" if target < 2.0 else
+                   f"not met in this run: {_fmt_s(target)} s, {target / 2.0:.2g}x the goal")
+        lines += [
+            f"**Gain at 2 %, same run: {soap['gain_at_target']:.3g}x** (plain / defaults seconds; "
+            f"{soap['gain_at_target_model']:.3g}x from the two cost models). Issue 3's goal of under 2 s on 2 cores: "
+            f"**{verdict}** (1-minute load median {soap['load_1min_median']:.1f}: 2 is this benchmark alone).",
+            "",
+        ]
     path.write_text("\n".join(lines))
 
 
@@ -449,13 +532,18 @@ def plot(path: Path, data: dict) -> None:
 
     im, soap = data["index_matched"], data["soap"]
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(11, 4.5))
-    for name, runs, rows, colour in (("tracer", im["tracer_runs"], im["tracer_rows"], "C0"),
-                                     ("volpath", im["volpath_runs"], im["volpath_rows"], "C3")):
+    series = [("tracer", im["tracer_runs"], im["tracer_rows"], "C0"),
+              ("volpath", im["volpath_runs"], im["volpath_rows"], "C3")]
+    if im.get("plain_rows"):
+        series.append(("tracer, plain", im["plain_runs"], im["plain_rows"], "C2"))
+    for name, runs, rows, colour in series:
         ax.loglog([r["seconds"] for r in runs], [r["error"] for r in runs], ".", color=colour, alpha=0.35)
         ax.loglog([r["seconds"] for r in rows], [r["error"] for r in rows], "o-", color=colour,
                   label=f"{name} (median of {data['provenance']['repeats']})")
-    for key, rows, colour in (("tracer_model", im["tracer_rows"], "C0"),
-                              ("volpath_model", im["volpath_rows"], "C3")):
+    models = [("tracer_model", im["tracer_rows"], "C0"), ("volpath_model", im["volpath_rows"], "C3")]
+    if im.get("plain_rows"):
+        models.append(("plain_model", im["plain_rows"], "C2"))
+    for key, rows, colour in models:
         model = CostModel(**im[key])
         errors = np.geomspace(min(ERROR_LEVELS), min(1.0, max(r["error"] for r in rows)), 50)
         ax.loglog([model.seconds_at(e) for e in errors], errors, "--", color=colour, lw=0.8, alpha=0.7)
@@ -464,10 +552,17 @@ def plot(path: Path, data: dict) -> None:
     ax.set_title("index-matched slab, 32 x 32 px of 0.5 mm (dashed: cost models)")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
-    bx.loglog([r["seconds"] for r in soap["runs"]], [r["error"] for r in soap["runs"]], "o-", color="C0",
-              label="tracer")
+    for name, summary, colour in (("defaults", soap, "C0"), ("plain", soap.get("plain"), "C2")):
+        if summary is None:
+            continue
+        runs, rows = summary["runs"], summary.get("rows", summary["runs"])
+        bx.loglog([r["seconds"] for r in runs], [r["error"] for r in runs], ".", color=colour, alpha=0.35)
+        bx.loglog([r["seconds"] for r in rows], [r["error"] for r in rows], "o-", color=colour,
+                  label=f"tracer, {name}")
+        bx.axvline(summary["seconds_to_target_measured"] or summary["seconds_to_target_model"], color=colour,
+                   lw=0.8, ls=":")
     bx.axhline(TARGET_ERROR, color="k", lw=0.8, ls="--", label="2 %")
-    bx.axvline(soap["seconds_to_target_model"], color="k", lw=0.8, ls=":")
+    bx.axvline(2.0, color="k", lw=0.8, ls="-.", label="2 s goal")
     bx.set_xlabel("seconds")
     bx.set_ylabel("RMS relative error in the glow")
     bx.set_title("default scene, soap, 256 x 256 px of 0.1 mm")
@@ -512,8 +607,9 @@ def main(argv=None) -> int:
         print(f"[{time.perf_counter() - started:7.1f} s] {message}", flush=True)
 
     # warm-ups: kernel compilation is paid here, not in the timings
-    render_slab(INDEX_MATCHED_SCENE, INDEX_MATCHED_MEDIUM, TracerSettings(photons=4096, seed=1))
-    render_slab(SOAP_SCENE, SOAP_MEDIUM, TracerSettings(photons=4096, seed=1))
+    for extra in ({}, PLAIN):
+        render_slab(INDEX_MATCHED_SCENE, INDEX_MATCHED_MEDIUM, TracerSettings(photons=4096, seed=1, **extra))
+        render_slab(SOAP_SCENE, SOAP_MEDIUM, TracerSettings(photons=4096, seed=1, **extra))
     render_volpath(INDEX_MATCHED_SCENE, INDEX_MATCHED_MEDIUM, VolpathSettings(spp=16, batches=2, seed=1))
     log("warm-up done")
 
@@ -521,10 +617,12 @@ def main(argv=None) -> int:
                             TracerSettings(photons=plan["reference_photons"], seed=7))
     log(f"index-matched reference: {reference.photons} photons in {reference.seconds:.1f} s")
     mask = glow_mask(reference.radiance)
-    tracer_runs, volpath_runs = interleaved_series(INDEX_MATCHED_SCENE, INDEX_MATCHED_MEDIUM,
-                                                   plan["tracer_photons"], plan["volpath_spp"],
-                                                   args.repeats, reference, log)
+    tracer_runs, volpath_runs, plain_runs = interleaved_series(
+        INDEX_MATCHED_SCENE, INDEX_MATCHED_MEDIUM, plan["tracer_photons"], plan["volpath_spp"],
+        args.repeats, reference, log, plain_budgets=plan["plain_photons"])
     tracer_rows = _median_rows(tracer_runs, "photons")
+    plain_rows = _median_rows(plain_runs, "photons")
+    plain_model = fit_cost_model(plain_runs, plain_rows, "photons")
     volpath_rows = _median_rows(volpath_runs, "spp")
     tracer_model = fit_cost_model(tracer_runs, tracer_rows, "photons")
     volpath_model = fit_cost_model(volpath_runs, volpath_rows, "spp")
@@ -532,7 +630,8 @@ def main(argv=None) -> int:
     soap_reference = render_slab(SOAP_SCENE, SOAP_MEDIUM,
                                  TracerSettings(photons=plan["soap_reference_photons"], seed=8))
     log(f"soap reference: {soap_reference.photons} photons in {soap_reference.seconds:.1f} s")
-    soap = soap_time_to_target(SOAP_SCENE, SOAP_MEDIUM, plan["soap_photons"], soap_reference, log)
+    soap = soap_time_to_target(SOAP_SCENE, SOAP_MEDIUM, plan["soap_photons"], plan["soap_plain_photons"],
+                               args.repeats, soap_reference, log)
 
     data = {
         "provenance": provenance(mode, args.repeats),
@@ -543,8 +642,11 @@ def main(argv=None) -> int:
             "glow_pixels": int(mask.sum()),
             "tracer_runs": tracer_runs, "volpath_runs": volpath_runs,
             "tracer_rows": tracer_rows, "volpath_rows": volpath_rows,
+            "plain_runs": plain_runs, "plain_rows": plain_rows, "plain_model": asdict(plain_model),
+            "plain_settings": PLAIN,
             "tracer_model": asdict(tracer_model), "volpath_model": asdict(volpath_model),
-            "equal_error": equal_error_table(tracer_rows, volpath_rows, tracer_model, volpath_model),
+            "equal_error": equal_error_table(tracer_rows, volpath_rows, tracer_model, volpath_model,
+                                             plain_rows, plain_model),
         },
         "soap": {"scene": SOAP_SCENE.to_dict(), "medium": SOAP_MEDIUM.to_dict(), **soap},
         "total_seconds": time.perf_counter() - started,
