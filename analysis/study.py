@@ -78,17 +78,29 @@ PAPER = {"energy_2d_min": 0.99, "r_C2_vertical": 0.9939, "r_D_C_horizontal": 0.9
          "fig10_l2": {"procrustes": 0.7760, "r_vertical": 0.3044, "r_horizontal": 0.5729}}
 
 
+#: The files whose changes change a study's numbers (repository-relative).
+_STUDY_CODE = ("analysis/study.py", "analysis/study_config.py", "analysis/study_report.py",
+               "analysis/render_farm.py", "analysis/image_metrics.py", "analysis/mds.py", "analysis/procrustes.py",
+               "analysis/axis_statistics.py", "analysis/itml.py", "analysis/stimulus_selection.py",
+               "analysis/phase_function_set.py", "analysis/study_configs", "renderer/study_scenes.py",
+               "renderer/procedural_meshes.py", "renderer/environment_maps.py", "renderer/phase",
+               "renderer/backend.py")
+
+
 def _git_commit(cwd: Path) -> str:
+    """HEAD's commit, with ``-dirty`` when the study's code (:data:`_STUDY_CODE`) has uncommitted changes."""
     try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True, text=True, timeout=10)
-        return out.stdout.strip() or "unknown"
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True, text=True, timeout=10)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", *_STUDY_CODE],
+                               cwd=cwd.parent, capture_output=True, text=True, timeout=10)
+        commit = head.stdout.strip() or "unknown"
+        return commit + ("-dirty" if dirty.stdout.strip() else "")
     except (OSError, subprocess.SubprocessError):
         return "unknown"
 
 
-def _noise_pairs(config: StudyConfig, phases: list[PhaseFunction]) -> list[tuple[RenderTask, RenderTask]]:
-    """Two base-scene renders per probe phase function that differ only in the sampler seed."""
-    scene = config.scene(config.base_scene)
+def _noise_pairs(config: StudyConfig, phases: list[PhaseFunction], scene) -> list[tuple[RenderTask, RenderTask]]:
+    """Two renders of ``scene`` per probe phase function that differ only in the sampler seed."""
     other = replace(config.render, seed=config.render.seed + 1)
     probes = sorted({0, len(phases) // 2, len(phases) - 1})
     return [(RenderTask(scene, phases[i].to_spec(), config.render), RenderTask(scene, phases[i].to_spec(), other))
@@ -100,7 +112,8 @@ def _tasks(config: StudyConfig, phases: list[PhaseFunction]):
     for scene in config.scenes:
         tasks.append(RenderTask(scene, "", config.render, "mask"))
         tasks += [RenderTask(scene, p.to_spec(), config.render) for p in phases]
-    tasks += [b for _, b in _noise_pairs(config, phases)]
+    for scene in config.scenes:
+        tasks += [b for _, b in _noise_pairs(config, phases, scene)]
     return tasks
 
 
@@ -134,10 +147,9 @@ def study_distances(config: StudyConfig, out_dir: Path) -> dict:
         masks[scene.name] = mask
         for metric in config.metrics:
             distances[f"{scene.name}/{metric}"] = distance_matrix(images, metric, mask)
-    base_mask = masks[config.base_scene]
-    distances["noise/cube_root"] = np.array([
-        distance_matrix(np.stack([cache.get(a.key()), cache.get(b.key())]), "cube_root", base_mask)[0, 1]
-        for a, b in _noise_pairs(config, phases)])
+        distances[f"noise/{scene.name}/cube_root"] = np.array([
+            distance_matrix(np.stack([cache.get(a.key()), cache.get(b.key())]), "cube_root", mask)[0, 1]
+            for a, b in _noise_pairs(config, phases, scene)])
     data = Path(out_dir) / "data"
     data.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(data / "distances.npz", **distances)
@@ -316,11 +328,7 @@ def analyse_study(config: StudyConfig, distances: dict, provenance: dict | None 
                  "preference": ex.preference}
     metric_learning = _metric_learning(config, phases, d_base, cube[base])
     checks = _checks(config, energy, axes, pairwise, consistency, metric_learning, scenes)
-    if "noise/cube_root" in distances:
-        noise = np.asarray(distances["noise/cube_root"], dtype=np.float64)
-        median_pair = float(np.median(d_base[np.triu_indices(n, 1)]))
-        checks["noise"] = {"seed_pair_distances": noise.tolist(), "median_phase_pair_distance": median_pair,
-                           "ratio": float(noise.mean() / median_pair) if median_pair > 0 else float("inf")}
+    checks["noise"] = {s: _noise_check(distances, s, n) for s in scenes if f"noise/{s}/cube_root" in distances}
     seconds = {"analysis": time.perf_counter() - started}
     return StudyResult(format=STUDY_FORMAT, provenance=provenance or {}, config=config.to_dict(), scenes=scenes,
                        phases=[p.to_spec() for p in phases], functionals=functionals, energy=energy,
@@ -328,6 +336,29 @@ def analyse_study(config: StudyConfig, distances: dict, provenance: dict | None 
                        table2=table2, table3=table3, consistency=consistency, pairwise=pairwise,
                        procrustes_mean=pmean, exemplars=exemplars, metric_learning=metric_learning,
                        checks=checks, farm=farm.to_dict() if farm else None, seconds=seconds)
+
+
+def _noise_check(distances: dict, scene: str, n: int) -> dict:
+    """How much of a scene's cube-root MDS spectrum render noise can explain.
+
+    With independent noise e_i of E|e_i|^2 = s^2 per image, the trace of the
+    doubly centred Gram matrix grows by (n - 1) s^2; s^2 is estimated as half
+    the mean squared distance of seed pairs. The 2-D energy of the rest,
+    (L_1 + L_2) / (sum |L| - (n - 1) s^2), is an estimate: the seed pairs
+    overstate the noise of the study's own distances (common random
+    numbers), so it can exceed 1.
+    """
+    noise = np.asarray(distances[f"noise/{scene}/cube_root"], dtype=np.float64)
+    d = np.asarray(distances[f"{scene}/cube_root"], dtype=np.float64)
+    median_pair = float(np.median(d[np.triu_indices(n, 1)]))
+    ev = classical_mds(d, 2).eigenvalues
+    total = float(np.sum(np.abs(ev)))
+    noise_trace = (n - 1) * float(np.mean(noise * noise)) / 2.0
+    rest = total - noise_trace
+    return {"seed_pair_distances": noise.tolist(), "median_phase_pair_distance": median_pair,
+            "ratio": float(noise.mean() / median_pair) if median_pair > 0 else None,
+            "noise_trace_fraction": noise_trace / total if total > 0 else None,
+            "energy_2d_of_rest": float((ev[0] + ev[1]) / rest) if rest > 0 else None}
 
 
 def _metric_learning(config: StudyConfig, phases, d_image: np.ndarray, image_embedding: np.ndarray) -> dict:

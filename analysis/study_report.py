@@ -180,17 +180,22 @@ def write_figures(result: StudyResult, out_dir: Path) -> list[str]:
     dc = np.asarray(result.functionals["D_C"])
     written = []
     scenes = result.scenes
-    # Fig. 4: every scene, thumbnail + embedding coloured by C^2
-    fig, axes = plt.subplots(len(scenes), 2, figsize=(5.2, 2.5 * len(scenes)), squeeze=False)
+    # Fig. 4: every scene, thumbnail + embedding coloured by C^2, three scenes to a row
+    per_row = min(3, len(scenes))
+    n_rows = -(-len(scenes) // per_row)
+    fig, axes = plt.subplots(n_rows, 2 * per_row, figsize=(4.4 * per_row, 2.3 * n_rows + 0.6), squeeze=False)
+    for ax in axes.ravel():
+        ax.set_axis_off()
     for i, s in enumerate(scenes):
+        a_img, a_emb = axes[i // per_row, 2 * (i % per_row)], axes[i // per_row, 2 * (i % per_row) + 1]
         thumb = _thumbnail(out_dir, result, s)
         if thumb is not None:
-            axes[i, 0].imshow(_tonemap(thumb), cmap="gray")
-        axes[i, 0].set_axis_off()
-        axes[i, 0].set_title(s, fontsize=8)
-        sc = _scatter(axes[i, 1], result.embeddings["cube_root"][s], c2, s)
-        axes[i, 1].set_title(f"energy {result.energy['cube_root'][s]:.3f}", fontsize=8)
-    fig.colorbar(sc, ax=axes[:, 1].tolist(), label="C-bar^2", shrink=0.6)
+            a_img.imshow(_tonemap(thumb), cmap="gray")
+        a_img.set_title(s, fontsize=8)
+        a_emb.set_axis_on()
+        sc = _scatter(a_emb, result.embeddings["cube_root"][s], c2, s)
+        a_emb.set_title(f"energy {result.energy['cube_root'][s]:.3f}", fontsize=8)
+    fig.colorbar(sc, ax=axes.ravel().tolist(), label="C-bar^2", shrink=0.6)
     fig.suptitle("Fig. 4 analogue: cube-root embeddings, aligned to the base", fontsize=9)
     fig.savefig(fig_dir / "fig4_embeddings.png", dpi=110)
     plt.close(fig)
@@ -352,15 +357,32 @@ def summary_markdown(result: StudyResult) -> str:
     lines += ["", "### Scene-to-scene full Procrustes distances (cube-root)", "",
               "| pair | d_P |", "|---|---|"]
     lines += [f"| {k} | {v:.4f} |" for k, v in ch["scene_procrustes"].items()]
-    noise = result.checks.get("noise")
+    noise = result.checks.get("noise") or {}
     if noise:
-        lines += ["", f"Render noise: two renders of `{base}` that differ only in the sampler seed are "
-                  f"{noise['ratio']:.2f} times as far apart as the median pair of different phase functions "
-                  "(cube-root metric). That is an upper bound on the noise in the study's own distances: every "
-                  "phase function of a scene is rendered with one seed, and these common random numbers partly "
-                  "cancel in the differences."]
+        lines += ["", "### Render noise (cube-root)", "",
+                  "Two renders that differ only in the sampler seed, three phase functions per scene. The seed "
+                  "pairs overstate the noise in the study's own distances (every phase function of a scene "
+                  "shares one seed, and these common random numbers partly cancel in the differences), so the "
+                  "last column is an estimate that can exceed 100 %.", "",
+                  "| scene | seed-pair distance / median phase pair | share of the MDS trace the noise explains "
+                  "| 2-D energy of the rest |", "|---|---|---|---|"]
+        for s, v in noise.items():
+            def pc(x):
+                return "n/a" if x is None else _pct(x)
+            lines.append(f"| {s} | {v['ratio']:.2f} | {pc(v['noise_trace_fraction'])} | "
+                         f"{pc(v['energy_2d_of_rest'])} |")
     lines += ["", "## Why ours differ from the paper", "", _differences(result)]
     return "\n".join(lines) + "\n"
+
+
+def _heights(cfg: dict) -> str:
+    from renderer.study_scenes import MEDIA
+
+    parts = []
+    for h in sorted({s.get("height_mm", 8.0) for s in cfg["scenes"]}):
+        sigma_t = sum(MEDIA["marble"])
+        parts.append(f"{h:g} mm tall (about {h * sigma_t:.0f} mean free paths of marble)")
+    return "at " + " and ".join(parts)
 
 
 def _differences(result: StudyResult) -> str:
@@ -378,7 +400,7 @@ def _differences(result: StudyResult) -> str:
         "lowers the 2-D energy and every correlation.",
         "* **Procedural stand-ins** for Lucy, Dragon, Buddha and Debevec's maps (an urchin with limbs, a "
         "radiator with fins, a pagoda with plates, the star candle; generated side, top, window and back "
-        "lights), at a small size (22 mm tall, about 58 mean free paths of marble).",
+        f"lights), {_heights(cfg)}.",
         "* **Monochrome**: slabfit's Mitsuba variant is `llvm_ad_mono`, so the red and blue checks are two "
         "luminances and there is no colour bleeding.",
         "* **Axis convention**: the paper's vertical/horizontal are its figures' orientation; ours is the MDS "

@@ -207,9 +207,11 @@ def test_study_runs_end_to_end_and_report_regenerates(mi, tmp_path):
     assert len(embedding["points"]) == config.count
     assert embedding["provenance"]["counts"]["renders"] == config.count * len(config.scenes)
     shapes = {s.shape for s in config.scenes}  # scenes of one shape share their mask
-    assert result.farm["rendered"] == len(config.scenes) * config.count + len(shapes) + 3
+    assert result.farm["rendered"] == len(config.scenes) * (config.count + 3) + len(shapes)  # + 3 seed pairs
     again = reanalyse(out)
     assert again.checks == result.checks
+    assert set(result.checks["noise"]) == {s.name for s in config.scenes}
+    assert all(0 < v["ratio"] for v in result.checks["noise"].values())
     if FULL:  # the measured tiny study (README): the axes are found despite the noise
         assert result.checks["base"]["r_D_C_horizontal"] > 0.8
         assert result.checks["base"]["r_C2_vertical"] > 0.7
