@@ -425,12 +425,26 @@ def run_study(config: StudyConfig, out_dir: str | Path, scheduler: str | None = 
     provenance = study_provenance(config)
     result = analyse_study(config, data["distances"], provenance, farm)
     result.seconds.update({"renders": render_s, "total": time.perf_counter() - started})
+    result.seconds.update(cache_statistics(config, out))
     (out / "study.json").write_text(result.to_json() + "\n", encoding="utf-8")
     if report:
         from analysis.study_report import write_report
 
         write_report(result, out)
     return result
+
+
+def cache_statistics(config: StudyConfig, out_dir: Path) -> dict:
+    """Worker time of every render the study uses, from the cache's records (whenever it was rendered)."""
+    cache = RenderCache(Path(out_dir) / "renders")
+    keys = {t.key() for t in _tasks(config, config.phase_functions())}
+    metas = [cache.metadata(k) for k in keys if cache.has(k)]
+    seconds = [float(m["seconds"]) for m in metas]
+    finished = sorted(m["finished_utc"] for m in metas)
+    return {"cached_renders": len(metas), "worker_seconds_total": float(sum(seconds)),
+            "worker_seconds_per_render": float(np.mean(seconds)) if seconds else 0.0,
+            "first_render_finished_utc": finished[0] if finished else None,
+            "last_render_finished_utc": finished[-1] if finished else None}
 
 
 def study_provenance(config: StudyConfig) -> dict:

@@ -314,6 +314,10 @@ def read_embedding(path: str | Path) -> dict:
     return data
 
 
+def _short_commit(commit: str) -> str:
+    return commit[:10] + ("-dirty" if commit.endswith("-dirty") else "")
+
+
 def _pct(x) -> str:
     return f"{100 * x:.1f} %"
 
@@ -326,11 +330,16 @@ def summary_markdown(result: StudyResult) -> str:
              f"{len(result.scenes)} scenes x {len(result.phases)} phase functions "
              f"({cfg['render']['width']}x{cfg['render']['height']} px, {cfg['render']['spp']} spp, "
              f"max depth {cfg['render']['max_depth']}); base scene `{base}`; git "
-             f"{result.provenance.get('git_commit', '?')[:10]}, {result.provenance.get('date_utc', '?')}.", ""]
+             f"{_short_commit(result.provenance.get('git_commit', '?'))}, {result.provenance.get('date_utc', '?')}.", ""]
     if result.farm:
         fm = result.farm
-        lines += [f"Renders: {fm['rendered']} rendered, {fm['cached']} from the cache, "
+        lines += [f"This run: {fm['rendered']} rendered, {fm['cached']} from the cache, "
                   f"{fm['seconds']:.1f} s wall on {fm['workers'] or cfg['workers']} worker(s) ({fm['scheduler']}).", ""]
+    sec = result.seconds
+    if sec.get("cached_renders"):
+        lines += [f"All {sec['cached_renders']} renders: {sec['worker_seconds_total']:.0f} s of worker time "
+                  f"({sec['worker_seconds_per_render']:.2f} s per render), finished between "
+                  f"{sec['first_render_finished_utc']} and {sec['last_render_finished_utc']}.", ""]
     lines += ["## Checks (cube-root metric unless stated)", "",
               "| quantity | ours | paper |", "|---|---|---|"]
     e = ch["energy_2d"]
