@@ -28,7 +28,7 @@ from analysis.phase_function_set import study_phase_functions
 from renderer.phase import PhaseFunction
 from renderer.phase.families import FAMILIES
 
-__all__ = ["Placement", "place", "place_in_embedding", "SHIPPED_EMBEDDING"]
+__all__ = ["Placement", "place", "place_in_embedding", "posterior_phases", "SHIPPED_EMBEDDING"]
 
 #: The embedding data file shipped with slabfit (``slabfit study run laptop``), if present.
 SHIPPED_EMBEDDING = Path(__file__).with_name("data") / "study_embedding.json"
@@ -61,6 +61,18 @@ class Placement:
         d = asdict(self)
         d["point"] = self.point.to_dict()
         return d
+
+
+def posterior_phases(family_name: str, samples: dict | None) -> list | None:
+    """Posterior parameter samples (by parameter name) as phase functions; None without them."""
+    from renderer.phase.families import family
+
+    if not samples:
+        return None
+    fam = family(family_name)
+    if not all(n in samples for n in fam.names):
+        return None
+    return [fam.phase([samples[n][i] for n in fam.names]) for i in range(len(samples[fam.names[0]]))]
 
 
 def place_in_embedding(phase: PhaseFunction, embedding_file, samples: list | None = None,

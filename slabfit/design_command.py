@@ -70,23 +70,10 @@ def add_place_parser(sub) -> None:
     place.add_argument("--json", action="store_true", help="print JSON")
 
 
-def _sample_phases(best: dict, cloud: dict | None) -> list | None:
-    """The posterior's parameter samples as phase functions (None when the fit kept none)."""
-    from renderer.phase.families import family
-
-    if not cloud:
-        return None
-    fam = family(best["family"], fit_medium=False)
-    names = fam.names
-    if not all(n in cloud for n in names):
-        return None
-    return [fam.phase([cloud[n][i] for n in names]) for i in range(len(cloud[names[0]]))]
-
-
 def run_place(args) -> int:
     from pathlib import Path
 
-    from analysis.placement import place
+    from analysis.placement import place, posterior_phases
     from renderer.phase import parse_phase
 
     source = Path(args.source)
@@ -109,7 +96,7 @@ def run_place(args) -> int:
             dc = [max(float(d), 1.0) for d in cloud["D_C"]]
             placement = place(phase, mean_cosine_samples=cloud["mean_cosine"],
                               second_moment_samples=[1.0 - 1.0 / (d * d) for d in dc], embedding_file=embedding,
-                              sample_phases=_sample_phases(best, cloud))
+                              sample_phases=posterior_phases(best["family"], cloud))
         else:
             placement = place(phase, embedding_file=embedding)
     except ValueError as err:

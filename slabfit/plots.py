@@ -106,7 +106,7 @@ def plot_contours(measurement, report, path, title: str | None = None) -> Path:
     return path
 
 
-def plot_appearance_space(placement, label: str, path, cloud=None) -> Path:
+def plot_appearance_space(placement, label: str, path, cloud=None):
     """The study set in (D_C, C-bar^2), the point, its posterior cloud and its nearest study members."""
     from analysis.phase_function_set import study_phase_functions
     from renderer.phase import Mixture, VonMisesFisher
@@ -138,9 +138,9 @@ def plot_appearance_space(placement, label: str, path, cloud=None) -> Path:
     ax.set_ylabel("C-bar^2  (diffusion, Sec. 7.1)")
     ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, format="png")
     plt.close(fig)
-    return Path(path)
+    return path
 
 
 def _embedding_panel(ax, embedded: dict, label: str) -> None:

@@ -153,6 +153,25 @@ def _space(fit_report, posterior) -> str:
     return _png(fig)
 
 
+def _placement(best: dict, posterior) -> str:
+    """The best fit placed among the study's phase functions (and in its embedding, when shipped)."""
+    from analysis.placement import place, posterior_phases
+    from renderer.phase import parse_phase
+    from slabfit.plots import plot_appearance_space
+
+    phase = parse_phase(best["phase"])
+    cloud = None
+    if posterior is not None:
+        cloud = {k: posterior.samples[k] for k in ("C2", "D_C")}
+        dc = np.maximum(np.asarray(posterior.samples["D_C"], dtype=np.float64), 1.0)
+        placement = place(phase, mean_cosine_samples=posterior.samples["mean_cosine"],
+                          second_moment_samples=1.0 - 1.0 / (dc * dc),
+                          sample_phases=posterior_phases(best["family"], posterior.samples))
+    else:
+        placement = place(phase)
+    return _png_from(lambda b: plot_appearance_space(placement, best["phase"], b, cloud))
+
+
 def write_fit_report(path, measurement, contour_report, fit_report, posterior=None,
                      render_photons: int = 100_000, title: str | None = None) -> Path:
     """Write the self-contained HTML report of a fit (module docstring).
@@ -203,7 +222,8 @@ def write_fit_report(path, measurement, contour_report, fit_report, posterior=No
     phases = [parse_phase(e["phase"]) for e in fit_report.families]
     parts.append("<h2>Phase functions</h2>" + _img(_png_from(lambda b: plot_polar(phases, b)),
                                                    "polar plots of the fitted phase functions (Fig. 3d)"))
-    parts.append("<h2>Appearance space</h2>" + _img(_space(fit_report, posterior), "fits in (D_C, C-bar^2)"))
+    parts.append("<h2>Appearance space</h2>" + _img(_space(fit_report, posterior), "fits in (D_C, C-bar^2)")
+                 + _img(_placement(best, posterior), "the best fit among the study's materials"))
     skipped = sorted({s for e in fit_report.families for s in e.get("skipped", [])})
     timing = "".join(f"<li>{html.escape(str(k))}: {v:.1f} s</li>" for k, v in fit_report.timings.items())
     parts.append(f"<h2>Timings</h2><ul>{timing}</ul><h2>What the forward model skipped</h2><ul>"

@@ -43,8 +43,11 @@ def _answer(driver, key_name, counter=None):
     _wait(lambda: driver.execute_script("return accepting === true"), what="a trial on screen")
     if counter is not None:
         assert driver.find_element(By.ID, "counter").text == counter
+    shown = driver.execute_script("return current.position")
     ActionChains(driver).send_keys(key_name).perform()
-    _wait(lambda: driver.execute_script("return accepting === false || document.getElementById('stage').style.display === 'none'"),
+    # taken: the page has moved on (another trial, or a rest/end screen); polling `accepting` alone
+    # could miss a fast answer-and-next-trial cycle
+    _wait(lambda: driver.execute_script("return state.next_position > arguments[0]", shown),
           what="the key to be taken")
 
 
