@@ -33,6 +33,7 @@ import numpy as np
 
 from acquisition.measurement import Measurement
 from renderer.phase.families import Family
+from fitting.entry_point import profile_entry_shift
 from fitting.likelihood import LikelihoodResult, posterised_log_likelihood, raw_log_likelihood
 from renderer.phase import describe
 from renderer.slab_scene import Medium, SlabScene
@@ -137,6 +138,9 @@ class ForwardModel:
                              "`slabfit fit --fit-medium`)")
         self.coefficients = coefficients
         self.renders = 0
+        # a measured entry point moves within its uncertainty (fitting.entry_point); a given one does not
+        reg = measurement.registration
+        self.entry_sigma_px = float(reg.entry_uncertainty_px) if reg.source == "image" else 0.0
 
     def medium(self, values) -> Medium:
         fitted = self.family.medium(values)
@@ -149,9 +153,12 @@ class ForwardModel:
         self.renders += 1
         m = self.measurement
         if m.kind == "raw":
-            like = raw_log_likelihood(m.signal, m.variance, m.valid, render.radiance, render.stderr**2)
+            def likelihood(model, model_variance):
+                return raw_log_likelihood(m.signal, m.variance, m.valid, model, model_variance)
         else:
-            like = posterised_log_likelihood(m.band, m.valid, render.radiance, render.stderr**2)
+            def likelihood(model, model_variance):
+                return posterised_log_likelihood(m.band, m.valid, model, model_variance)
+        like, _ = profile_entry_shift(likelihood, render.radiance, render.stderr**2, self.entry_sigma_px)
         return like, render
 
 
