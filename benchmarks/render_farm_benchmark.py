@@ -78,45 +78,52 @@ def main(argv=None) -> int:
             print(f"{policy:6s} {workers} worker(s) x {threads} Dr.Jit thread(s): {run['render_wall_s']:.1f} s "
                   f"render wall, {run['wall_s']:.1f} s wall", file=sys.stderr)
 
-    def med(policy, workers, key):
-        return statistics.median(r[key] for r in runs if r["policy"] == policy and r["workers"] == workers)
+    def pick(policy, workers, key, how=statistics.median):
+        return how(r[key] for r in runs if r["policy"] == policy and r["workers"] == workers)
 
     rows = []
     summary = {}
     for policy in ("split", "single"):
         for workers in (1, 2):
-            rw = med(policy, workers, "render_wall_s")
+            rw = pick(policy, workers, "render_wall_s")
+            best = pick(policy, workers, "render_wall_s", min)
             rate = len(tasks) / rw
             rows.append((policy, workers, next(t for p, w, t in plans if p == policy and w == workers),
-                         med(policy, workers, "wall_s"), rw, rate, rate / workers,
-                         med(policy, workers, "task_s_median")))
-            summary[f"{policy}_{workers}"] = {"render_wall_s": rw, "renders_per_s": rate,
-                                              "renders_per_s_per_worker": rate / workers}
-        summary[f"{policy}_speedup_2_over_1"] = (med(policy, 1, "render_wall_s") / med(policy, 2, "render_wall_s"))
+                         pick(policy, workers, "wall_s"), rw, best, rate, rate / workers,
+                         pick(policy, workers, "task_s_median")))
+            summary[f"{policy}_{workers}"] = {"render_wall_s_median": rw, "render_wall_s_min": best,
+                                              "renders_per_s": rate, "renders_per_s_per_worker": rate / workers}
+        summary[f"{policy}_speedup_2_over_1"] = pick(policy, 1, "render_wall_s") / pick(policy, 2, "render_wall_s")
+        summary[f"{policy}_speedup_2_over_1_best"] = (pick(policy, 1, "render_wall_s", min)
+                                                      / pick(policy, 2, "render_wall_s", min))
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
                             text=True).stdout.strip()
     when = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     loads = [r["load_1min"] for r in runs]
     lines = [
         "# Render farm throughput (`benchmarks/render_farm_benchmark.py`)", "",
-        f"{when}, git {commit}, {platform.machine()} with {cores} cores (shared: 1-min load average "
-        f"{min(loads):.1f}-{max(loads):.1f} during the runs), Mitsuba variant from `renderer.backend`.",
+        f"{when}, git {commit}, {platform.machine()} with {cores} cores, shared: the 1-min load average was "
+        f"{min(loads):.1f}-{max(loads):.1f} during the runs (other jobs), so fewer than {cores} cores were free. "
+        "Mitsuba variant from `renderer.backend`.",
         f"Workload: {len(tasks)} renders of the `tiny` base scene ({config.render.width}x{config.render.height} px, "
-        f"{config.render.spp} spp, max depth {config.render.max_depth}), fresh cache each run; medians of "
-        f"{args.repeats} runs after a warm-up.", "",
-        "| Dr.Jit threads | workers | threads/worker | wall s (with cluster start) | render wall s | renders/s "
-        "| renders/s per worker | median task s |",
-        "|---|---|---|---|---|---|---|---|",
+        f"{config.render.spp} spp, max depth {config.render.max_depth}), fresh cache each run; {args.repeats} runs "
+        "of each configuration, interleaved, after a warm-up.", "",
+        "| Dr.Jit threads | workers | threads/worker | wall s, median (with cluster start) | render wall s, median "
+        "| render wall s, best | renders/s (median) | renders/s per worker | median task s |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
-    lines += [f"| {p} | {w} | {t} | {wall:.1f} | {rw:.1f} | {rate:.2f} | {per:.2f} | {ts:.2f} |"
-              for p, w, t, wall, rw, rate, per, ts in rows]
-    lines += ["", f"Speed-up of 2 workers over 1 (render wall): **{summary['split_speedup_2_over_1']:.2f}x** with "
-              f"the farm's default thread split, **{summary['single_speedup_2_over_1']:.2f}x** with one Dr.Jit "
-              "thread per worker.", "",
-              "Reading: with the default split a single worker already uses both cores through Dr.Jit's thread "
-              "pool, so a second worker gains only what the per-render serial parts (scene loading, kernel "
-              "launch, the Python task) leave idle; with one thread per worker the second worker doubles the "
-              "cores in use. A 2-core machine shared with other jobs cannot show more than 2x."]
+    lines += [f"| {p} | {w} | {t} | {wall:.1f} | {rw:.1f} | {best:.1f} | {rate:.2f} | {per:.2f} | {ts:.2f} |"
+              for p, w, t, wall, rw, best, rate, per, ts in rows]
+    lines += ["", "Speed-up of 2 workers over 1 (render wall, medians; best runs in brackets): "
+              f"**{summary['split_speedup_2_over_1']:.2f}x** ({summary['split_speedup_2_over_1_best']:.2f}x) with "
+              "the farm's default thread split, "
+              f"**{summary['single_speedup_2_over_1']:.2f}x** ({summary['single_speedup_2_over_1_best']:.2f}x) "
+              "with one Dr.Jit thread per worker.", "",
+              "Reading: with the default split one worker already spreads each render over both cores through "
+              "Dr.Jit's thread pool, so a second worker can only fill what the serial parts of a render (scene "
+              "loading, kernel launches, the Python task) leave idle; with one Dr.Jit thread per worker a second "
+              "worker adds a core, at most 2x here. Both are capped by the cores the other jobs left free; the "
+              "raw runs, with the load average at each, are in `render_farm.json`."]
     out = ROOT / "benchmarks" / "results"
     out.mkdir(parents=True, exist_ok=True)
     (out / "render_farm.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
