@@ -570,7 +570,9 @@ def _deposit_track(plan: _Plan, p: dict, phase, xp: ArrayNamespace, rnd: Callabl
     a = p["sigma_t"] * dz  # d/dt of the log-attenuation along the flight
     if plan.expected_track:
         a = a - p["sigma_t"]
-    a_len = xp.minimum(a * length, 80.0)
+    # |a L| <= 80: exp(-80) is negligible, and the compensated expm1 is
+    # inaccurate where exp underflows (growth < -1 there)
+    a_len = xp.clip(a * length, -80.0, 80.0)
     tiny = xp.abs(a_len) < 1e-4
     a_safe = xp.where(tiny, 1.0, a)
     growth = xp.expm1(a_len)  # exp(a L) - 1
@@ -584,7 +586,9 @@ def _deposit_track(plan: _Plan, p: dict, phase, xp: ArrayNamespace, rnd: Callabl
     jitter = rnd()
     for k in range(k_samples):
         u = (k + jitter) * (1.0 / k_samples)
-        t = xp.where(tiny, u * length, xp.log1p(u * growth) / a_safe)
+        # u rounds to 1 for the last point when jitter ~ 1: on a ray to infinity
+        # (growth = -1) that is t = inf, and inf * 0 would be NaN
+        t = xp.minimum(xp.where(tiny, u * length, xp.log1p(u * growth) / a_safe), length)
         px = x + t * dx
         py = y + t * dy
         if k % 2:

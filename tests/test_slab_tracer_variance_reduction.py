@@ -165,3 +165,15 @@ def test_lane_loop_counts_every_photon_once():
 def test_bad_variance_reduction_settings_name_the_parameter(name, value):
     with pytest.raises(ValueError, match=f"`{name}`"):
         TracerSettings(**{name: value})
+
+
+def test_expected_estimator_on_long_rays_stays_finite_on_numpy():
+    # A nearly horizontal ray deep in a thick slab runs hundreds of mean free
+    # paths to a face: exp(a L) underflows there, which once made the
+    # compensated expm1 return < -1 and the last point's position NaN (float64
+    # on numpy; warnings are errors in the test run).
+    scene = SlabScene(pixel_pitch_mm=0.3, image_shape=(32, 32))
+    medium = Medium(0.99, 0.01, parse_phase("hg:0.5"))
+    result = render_slab(scene, medium, TracerSettings(photons=10_000, seed=5), backend="numpy")
+    assert np.all(np.isfinite(result.radiance)) and np.all(result.radiance >= 0.0)
+    assert result.energy_total == pytest.approx(1.0, abs=1e-9)
