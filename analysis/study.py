@@ -322,10 +322,14 @@ def analyse_study(config: StudyConfig, distances: dict, provenance: dict | None 
         table3[s] = abs(correlation_test(dc, cube[s][:, 0]).r)
     table2 = horizontal_candidates(m, var, c, cube[base][:, 0])
     d_base = distances[f"{base}/cube_root"]
-    ex = select_exemplars(d_base, k=config.analysis.exemplars, seed=config.analysis.seed)
-    exemplars = {"k": config.analysis.exemplars, "indices": ex.indices.tolist(),
-                 "phases": [phases[i].to_spec() for i in ex.indices], "labels": ex.labels.tolist(),
-                 "preference": ex.preference}
+    try:
+        ex = select_exemplars(d_base, k=config.analysis.exemplars, seed=config.analysis.seed)
+        exemplars = {"k": config.analysis.exemplars, "found": True, "message": "",
+                     "indices": ex.indices.tolist(), "phases": [phases[i].to_spec() for i in ex.indices],
+                     "labels": ex.labels.tolist(), "preference": ex.preference}
+    except ValueError as err:  # affinity propagation may jump over K: a status, not a failed study
+        exemplars = {"k": config.analysis.exemplars, "found": False, "message": str(err), "indices": [],
+                     "phases": [], "labels": [], "preference": None}
     metric_learning = _metric_learning(config, phases, d_base, cube[base])
     checks = _checks(config, energy, axes, pairwise, consistency, metric_learning, scenes)
     checks["noise"] = {s: _noise_check(distances, s, n) for s in scenes if f"noise/{s}/cube_root" in distances}

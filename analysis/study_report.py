@@ -121,7 +121,8 @@ def write_tables(result: StudyResult, out: Path) -> None:
     _write_table(out, "exemplars", ["index", "phase", "C^2", "D_C"],
                  [[i, p, f["C2"][i], f["D_C"][i]] for i, p in zip(result.exemplars["indices"],
                                                                    result.exemplars["phases"])],
-                 f"Stimulus exemplars (Sec. 6.2): affinity propagation, K = {result.exemplars['k']}")
+                 f"Stimulus exemplars (Sec. 6.2): affinity propagation, K = {result.exemplars['k']}"
+                 + ("" if result.exemplars.get("found", True) else f" (not found: {result.exemplars['message']})"))
     ml = result.metric_learning
     _write_table(out, "fig10_metric_learning", ["phase-function metric", "full Procrustes", "r vertical",
                                                 "r horizontal", "paper Procrustes", "paper r vertical",

@@ -243,3 +243,69 @@ def test_cli_report_rewrites_outputs_without_rendering(tmp_path, capsys):
     assert [p["phase"] for p in data["points"]] == [p.to_spec() for p in config.phase_functions()]
     with pytest.raises(ValueError, match="not a study embedding file"):
         read_embedding(tmp_path / "summary.json")
+
+
+def test_farm_runs_on_a_given_scheduler_address(mi, tmp_path):
+    from dask.distributed import LocalCluster
+
+    settings = StudyRenderSettings(**SMALL_RENDER)
+    tasks = [RenderTask(StudyScene(name="base"), "hg:0.2", settings)]
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=":0",
+                      silence_logs=40) as cluster:
+        result = run_farm(tasks, RenderCache(tmp_path / "renders"), scheduler=cluster.scheduler_address)
+    assert result.rendered == 1 and result.scheduler == cluster.scheduler_address
+    assert result.workers == 1
+
+
+@pytest.mark.slow
+def test_cli_study_run_with_a_user_mesh_relative_to_its_config(tmp_path, capsys):
+    from renderer.procedural_meshes import procedural_mesh, write_ply
+    from slabfit.cli import main
+
+    (tmp_path / "meshes").mkdir()
+    write_ply(procedural_mesh("pagoda"), tmp_path / "meshes" / "mine.ply")
+    config = tmp_path / "mine.toml"
+    config.write_text("""
+name = "mine"
+workers = 1
+[phase_functions]
+selection = "spread"
+count = 5
+[render]
+width = 12
+height = 12
+spp = 4
+max_depth = 12
+rr_depth = 6
+envmap_rows = 16
+[analysis]
+exemplars = 2
+itml_theta_bins = 8
+itml_pair_fraction = 0.3
+itml_max_sweeps = 20
+[[scenes]]
+name = "base"
+shape = "meshes/mine.ply"
+lighting = "top"
+""", encoding="utf-8")
+    out = tmp_path / "out"
+    assert main(["study", "run", str(config), "--out", str(out)]) == 0
+    assert "|r| C-bar^2 vs vertical" in capsys.readouterr().out
+    saved = json.loads((out / "config.json").read_text())
+    assert saved["scenes"][0]["shape"] == str((tmp_path / "meshes" / "mine.ply").resolve())
+    assert (out / "summary.md").is_file()
+
+
+def test_exemplars_not_found_is_a_status_in_the_report(monkeypatch, tmp_path):
+    import analysis.study as study
+    from analysis.study_report import write_report
+
+    def no_k(*args, **kwargs):
+        raise ValueError("no preference gave exactly 3 exemplars; counts seen: [2, 4]")
+
+    monkeypatch.setattr(study, "select_exemplars", no_k)
+    config = StudyConfig.from_dict(_config_dict(count=12))
+    result = analyse_study(config, _synthetic_distances(config))
+    assert result.exemplars["found"] is False and "counts seen" in result.exemplars["message"]
+    write_report(result, tmp_path)
+    assert "not found" in (tmp_path / "tables" / "exemplars.md").read_text()
