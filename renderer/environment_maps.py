@@ -7,18 +7,21 @@ generates stand-ins with the same character, as linear RGB radiance on an
 equirectangular grid (rows from the zenith down, ``(rows, 2 rows, 3)``
 float32, values in arbitrary but common units: the sky's zenith is about 1):
 
-* ``side``: a sky (zenith 1, horizon 0.6, dim ground 0.08) and a broad sun
-  (15 degrees radius, radiance 40, about 4x the sky's irradiance) 25
-  degrees above the horizon to the camera's right: side-lighting, the
+Lights are smooth lobes L max(0, d . c)^e (:func:`_lobe`; half their peak
+at acos(0.5^(1/e)) from the centre c):
+
+* ``side``: a sky (zenith 1, horizon 0.6, dim ground 0.08) and a broad sun,
+  L = 8, e = 8 (half-peak 23 degrees; as much light as the whole sky),
+  25 degrees above the horizon to the camera's right: side-lighting, the
   "Campus" role of the base scene;
 * ``top``: an overcast dome (radiance rising as the cosine of the zenith
   angle, ground 0.05): soft light from above ("Eucalyptus");
-* ``windows``: a dim interior (0.05) with five bright high windows (10
-  degrees, radiance 20) spread in azimuth ("St. Peter's");
-* ``back``: a dark room (0.03) with one large bright window (35 degrees,
-  radiance 30)
-  behind the object, facing the camera: back-lighting ("Dining room"; the
-  paper drops the checkerboard there, Sec. 4.2, and so does the study).
+* ``windows``: a dim interior (0.05) with five high windows, L = 4, e = 16
+  (half-peak 17 degrees), spread in azimuth ("St. Peter's");
+* ``back``: a dark room (0.03) with one large window, L = 6, e = 6
+  (half-peak 27 degrees), 15 degrees up behind the object, facing the
+  camera: back-lighting ("Dining room"; the paper drops the checkerboard
+  there, Sec. 4.2, and so does the study).
 
 The light sources are broad on purpose: inside a medium bounded by a
 smooth dielectric, ``volpath``'s next-event estimate cannot reach the
