@@ -67,7 +67,7 @@ from analysis.stimulus_selection import select_exemplars
 from analysis.study_config import StudyConfig
 from renderer.phase import PhaseFunction
 
-__all__ = ["StudyResult", "run_study", "render_study", "study_distances", "analyse_study", "STUDY_FORMAT",
+__all__ = ["StudyResult", "run_study", "render_study", "study_distances", "analyse_study", "reanalyse", "STUDY_FORMAT",
            "tabulate_phase_functions", "PAPER"]
 
 STUDY_FORMAT = "slabfit-study-1"
