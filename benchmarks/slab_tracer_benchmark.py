@@ -514,7 +514,7 @@ def write_markdown(path: Path, data: dict) -> None:
     if plain is not None:
         target = soap["seconds_to_target_measured"] or soap["seconds_to_target_model"]
         verdict = ("met" if target < 2.0 else
-                   f"not met in this run: {_fmt_s(target)} s, {target / 2.0:.2g}x the goal")
+                   f"not met in this run: {_fmt_s(target)} s, {target / 2.0:.3g}x the goal")
         lines += [
             f"**Gain at 2 %, same run: {soap['gain_at_target']:.3g}x** (plain / defaults seconds; "
             f"{soap['gain_at_target_model']:.3g}x from the two cost models). Issue 3's goal of under 2 s on 2 cores: "
