@@ -128,3 +128,32 @@ def test_place_cli_reports_the_embedding_position_and_the_posterior_interval_the
         assert lo <= single["position"][k] <= hi
     assert png.stat().st_size > 30_000
     assert main(["place", "hg:0.6", "--embedding", str(tmp_path / "nope.json")]) == 2
+
+
+def test_shipped_embedding_places_its_own_members_near_their_positions():
+    """The laptop study shipped in analysis/data: members placed through the learned metric against
+    their embedded positions. Measured: full Procrustes distance 0.45 (the paper's Fig. 10: 0.34);
+    the learned metric is the limit, not Gower's formula (exact for rendered members, above)."""
+    from analysis.out_of_sample import LearnedMetricPlacer
+    from analysis.placement import SHIPPED_EMBEDDING, place
+    from analysis.procrustes import procrustes_distance
+    from analysis.study_report import read_embedding
+    from renderer.phase import parse_phase
+
+    data = read_embedding(SHIPPED_EMBEDDING)
+    assert data["provenance"]["config"] == "laptop" and len(data["points"]) == 64
+    placer = LearnedMetricPlacer.from_embedding(data)
+    placed = placer.place(placer.phases)
+    d = procrustes_distance(placer.embedding, placed, allow_reflection=True)
+    assert d < 0.5, d
+    e = placer.embedding
+    size = np.sqrt(np.mean(np.sum((e - e.mean(axis=0)) ** 2, axis=1)))
+    error = np.linalg.norm(placed - e, axis=1) / size
+    assert np.median(error) < 0.45  # measured 0.36 of the RMS radius (90th percentile 0.70)
+    # the placed points keep the axes' meaning (embedded: 0.90 and 0.95; placed: 0.85 and 0.91)
+    c2 = np.array([p.C2 for p in placer.phases])
+    dc = np.array([p.D_C for p in placer.phases])
+    assert np.corrcoef(c2, placed[:, 1])[0, 1] > 0.8 and np.corrcoef(dc, placed[:, 0])[0, 1] > 0.85
+    # placement uses the shipped embedding by default
+    result = place(parse_phase(data["points"][10]["phase"])).embedding
+    assert result["file"].endswith("study_embedding.json") and np.all(np.isfinite(result["position"]))
