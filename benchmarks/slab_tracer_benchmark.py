@@ -69,6 +69,8 @@ from renderer.slab_tracer import TracerSettings, render_slab  # noqa: E402
 GLOW_FRACTION = 0.01
 #: Target error for the default scene.
 TARGET_ERROR = 0.02
+#: Soap budget of the cost split (defaults against the collision estimator).
+SPLIT_BUDGET = 2**19
 
 INDEX_MATCHED_SCENE = SlabScene(thickness_mm=40.0, ior=1.0, incidence_deg=45.0, beam_radius_mm=1.0,
                                 pixel_pitch_mm=0.5, image_shape=(32, 32))
@@ -219,7 +221,7 @@ def _median_rows(runs: list[dict], key: str) -> list[dict]:
 
 
 def _one_tracer_run(scene, medium, photons, seed, reference, mask, method="tracer") -> dict:
-    extra = PLAIN if method == "plain" else {}
+    extra = {"plain": PLAIN, "collision": {"estimator": "collision"}}.get(method, {})
     result = render_slab(scene, medium, TracerSettings(photons=photons, seed=seed, **extra))
     error = rms_relative_error(result.radiance, reference.radiance, reference.stderr, mask)
     own = float(np.sqrt(np.mean((result.stderr[mask] / reference.radiance[mask]) ** 2)))
@@ -327,8 +329,12 @@ def soap_time_to_target(scene, medium, budgets, plain_budgets, repeats, referenc
     mask = glow_mask(reference.radiance)
     jobs = [("tracer", n, 2000 + r) for n in budgets for r in range(repeats)]
     jobs += [("plain", n, 2000 + r) for n in plain_budgets for r in range(repeats)]
+    # where the time goes: the same walks with one next-event deposit per
+    # vertex instead of the track estimate's points per flight
+    split_budget = SPLIT_BUDGET if SPLIT_BUDGET in budgets else budgets[-1]
+    jobs += [("collision", split_budget, 2000 + r) for r in range(repeats)]
     order = np.random.default_rng(20131102).permutation(len(jobs))
-    runs = {"tracer": [], "plain": []}
+    runs = {"tracer": [], "plain": [], "collision": []}
     for index in order:
         method, photons, seed = jobs[index]
         run = _one_tracer_run(scene, medium, photons, seed, reference, mask, method)
@@ -342,7 +348,11 @@ def soap_time_to_target(scene, medium, budgets, plain_budgets, repeats, referenc
         measured = summary["seconds_to_target_measured"]
         return measured if measured is not None else summary["seconds_to_target_model"]
 
-    return {**tracer, "plain": plain,
+    walk_s = float(np.median([r["seconds"] for r in runs["collision"]]))
+    full_s = float(np.median([r["seconds"] for r in runs["tracer"] if r["photons"] == split_budget]))
+    split = {"photons": split_budget, "defaults_s": full_s, "collision_s": walk_s,
+             "walk_fraction": walk_s / full_s, "runs": runs["collision"]}
+    return {**tracer, "plain": plain, "split": split,
             "gain_at_target": at_target(plain) / at_target(tracer),
             "gain_at_target_model": plain["seconds_to_target_model"] / tracer["seconds_to_target_model"],
             "glow_pixels": int(mask.sum()),
@@ -515,10 +525,20 @@ def write_markdown(path: Path, data: dict) -> None:
         target = soap["seconds_to_target_measured"] or soap["seconds_to_target_model"]
         verdict = ("met" if target < 2.0 else
                    f"not met in this run: {_fmt_s(target)} s, {target / 2.0:.3g}x the goal")
+        split = soap.get("split")
+        why = ""
+        if split is not None:
+            why = (f" Where the time goes: at {split['photons']:,} photons the same walks with the collision "
+                   f"estimator (one deposit per scattering vertex) take {_fmt_s(split['collision_s'])} s against "
+                   f"{_fmt_s(split['defaults_s'])} s for the defaults (medians), so the walk is "
+                   f"{split['walk_fraction']:.0%} of the time and the track estimate's deposits (8 points per "
+                   f"flight, each a scatter-add into the image) the other {1 - split['walk_fraction']:.0%}; "
+                   "fewer points cost more photons at equal error (see `track_samples` in the tracer).")
         lines += [
             f"**Gain at 2 %, same run: {soap['gain_at_target']:.3g}x** (plain / defaults seconds; "
             f"{soap['gain_at_target_model']:.3g}x from the two cost models). Issue 3's goal of under 2 s on 2 cores: "
-            f"**{verdict}** (1-minute load median {soap['load_1min_median']:.1f}: 2 is this benchmark alone).",
+            f"**{verdict}** (1-minute load median {soap['load_1min_median']:.1f}: 2 is this benchmark alone)."
+            + why,
             "",
         ]
     path.write_text("\n".join(lines))
@@ -607,7 +627,7 @@ def main(argv=None) -> int:
         print(f"[{time.perf_counter() - started:7.1f} s] {message}", flush=True)
 
     # warm-ups: kernel compilation is paid here, not in the timings
-    for extra in ({}, PLAIN):
+    for extra in ({}, PLAIN, {"estimator": "collision"}):
         render_slab(INDEX_MATCHED_SCENE, INDEX_MATCHED_MEDIUM, TracerSettings(photons=4096, seed=1, **extra))
         render_slab(SOAP_SCENE, SOAP_MEDIUM, TracerSettings(photons=4096, seed=1, **extra))
     render_volpath(INDEX_MATCHED_SCENE, INDEX_MATCHED_MEDIUM, VolpathSettings(spp=16, batches=2, seed=1))
