@@ -22,7 +22,10 @@ the raw numbers in ``slab_tracer.json``) and ``slab_tracer.png``:
    shuffled order, ``--repeats`` seeds per budget, medians.
 
 The index-matched series also runs the plain tracer, so each run measures
-the gain of the variance reduction at equal error twice.
+the gain of the variance reduction at equal error twice. Two smaller soap
+measurements: where the time goes (the same walks with the collision
+estimator) and the efficiency 1 / (error^2 seconds) for 1 to 16 track
+points per flight.
 
 The error against a reference includes the reference's own noise; it is
 removed in quadrature (``sqrt(e^2 - e_ref^2)``, with e_ref the RMS of the
@@ -220,8 +223,9 @@ def _median_rows(runs: list[dict], key: str) -> list[dict]:
     return rows
 
 
-def _one_tracer_run(scene, medium, photons, seed, reference, mask, method="tracer") -> dict:
-    extra = {"plain": PLAIN, "collision": {"estimator": "collision"}}.get(method, {})
+def _one_tracer_run(scene, medium, photons, seed, reference, mask, method="tracer", extra=None) -> dict:
+    if extra is None:
+        extra = {"plain": PLAIN, "collision": {"estimator": "collision"}}.get(method, {})
     result = render_slab(scene, medium, TracerSettings(photons=photons, seed=seed, **extra))
     error = rms_relative_error(result.radiance, reference.radiance, reference.stderr, mask)
     own = float(np.sqrt(np.mean((result.stderr[mask] / reference.radiance[mask]) ** 2)))
@@ -359,6 +363,34 @@ def soap_time_to_target(scene, medium, budgets, plain_budgets, repeats, referenc
             "reference_photons": reference.photons,
             "reference_seconds": reference.seconds,
             "reference_error": float(np.sqrt(np.mean((reference.stderr[mask] / reference.radiance[mask]) ** 2)))}
+
+
+#: Points per flight of the track-estimator sweep.
+TRACK_SAMPLES = (1, 2, 4, 8, 16)
+
+
+def track_samples_sweep(scene, medium, photons, repeats, reference, log) -> list[dict]:
+    """Efficiency 1 / (error^2 seconds) of the defaults for each ``TRACK_SAMPLES``, interleaved."""
+    mask = glow_mask(reference.radiance)
+    jobs = [(k, 3000 + r) for k in TRACK_SAMPLES for r in range(repeats)]
+    order = np.random.default_rng(20131103).permutation(len(jobs))
+    runs = []
+    for index in order:
+        k, seed = jobs[index]
+        run = _one_tracer_run(scene, medium, photons, seed, reference, mask, "tracer", {"track_samples": k})
+        run["track_samples"] = k
+        runs.append(run)
+        log(f"soap K={k:<3} {photons:>9} photons  {run['seconds']:8.3f} s  error {run['error']:.4f}"
+            f"  load {run['load_1min']:.1f}")
+    rows = []
+    for k in TRACK_SAMPLES:
+        group = [r for r in runs if r["track_samples"] == k]
+        seconds = float(np.median([r["seconds"] for r in group]))
+        error = float(np.median([r["error"] for r in group]))
+        rows.append({"track_samples": k, "photons": photons, "seconds": seconds, "error": error,
+                     "efficiency": 1.0 / (error * error * seconds),
+                     "load_1min": float(np.median([r["load_1min"] for r in group]))})
+    return rows
 
 
 # --------------------------------------------------------------------------
@@ -541,6 +573,22 @@ def write_markdown(path: Path, data: dict) -> None:
             + why,
             "",
         ]
+    sweep = soap.get("track_samples_sweep")
+    if sweep:
+        best = max(r["efficiency"] for r in sweep)
+        lines += [
+            f"### Points per flight (`track_samples`), soap, {sweep[0]['photons']:,} photons",
+            "",
+            "The defaults with each number of track-estimator points per flight, interleaved, medians; "
+            "efficiency = 1 / (error^2 seconds), relative to the best.",
+            "",
+            "| points per flight | seconds | RMS rel. error | efficiency (relative) | load |",
+            "|---:|---:|---:|---:|---:|",
+        ]
+        for r in sweep:
+            lines.append(f"| {r['track_samples']} | {_fmt_s(r['seconds'])} | {r['error']:.4f} | "
+                         f"{r['efficiency'] / best:.2f} | {r['load_1min']:.1f} |")
+        lines.append("")
     path.write_text("\n".join(lines))
 
 
@@ -627,7 +675,7 @@ def main(argv=None) -> int:
         print(f"[{time.perf_counter() - started:7.1f} s] {message}", flush=True)
 
     # warm-ups: kernel compilation is paid here, not in the timings
-    for extra in ({}, PLAIN, {"estimator": "collision"}):
+    for extra in ({}, PLAIN, {"estimator": "collision"}, *({"track_samples": k} for k in TRACK_SAMPLES)):
         render_slab(INDEX_MATCHED_SCENE, INDEX_MATCHED_MEDIUM, TracerSettings(photons=4096, seed=1, **extra))
         render_slab(SOAP_SCENE, SOAP_MEDIUM, TracerSettings(photons=4096, seed=1, **extra))
     render_volpath(INDEX_MATCHED_SCENE, INDEX_MATCHED_MEDIUM, VolpathSettings(spp=16, batches=2, seed=1))
@@ -652,6 +700,8 @@ def main(argv=None) -> int:
     log(f"soap reference: {soap_reference.photons} photons in {soap_reference.seconds:.1f} s")
     soap = soap_time_to_target(SOAP_SCENE, SOAP_MEDIUM, plan["soap_photons"], plan["soap_plain_photons"],
                                args.repeats, soap_reference, log)
+    soap["track_samples_sweep"] = track_samples_sweep(SOAP_SCENE, SOAP_MEDIUM, SPLIT_BUDGET, args.repeats,
+                                                      soap_reference, log)
 
     data = {
         "provenance": provenance(mode, args.repeats),
