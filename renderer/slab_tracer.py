@@ -25,10 +25,10 @@ from the laser can. Each photon
    change across the boundary. At a scattering vertex the weight is
    multiplied by the albedo (implicit absorption) and the photon scatters
    with the phase function's inverse-CDF sampler;
-4. plays Russian roulette below 1e-3 of its entry weight, and where a bound
-   on its remaining contribution to the image, ``w exp(-d / delta)`` (d the
-   distance to the field of view's disk, delta the diffusion length), falls
-   below ``importance_floor`` of an entering photon's (unbiased: survivors
+4. plays Russian roulette below 1e-3 of its entry weight, and where an
+   estimate of its remaining contribution to the image, ``w exp(-d /
+   delta)`` (d the distance to the field of view's disk, delta the
+   diffusion length), falls below ``importance_floor`` of an entering photon's (unbiased: survivors
    carry the weight; soap's photons then make ~37 scattering events instead
    of ~290, most of the dropped ones far outside the glow).
 
@@ -125,9 +125,11 @@ class TracerSettings:
     importance_floor : float
         Importance-driven Russian roulette (0 turns it off). At every
         scattering vertex the photon's expected remaining contribution to the
-        camera image is bounded by ``w I(x)``, with ``I(x) = exp(-d / delta)``:
+        camera image is estimated as ``w I(x)``, with ``I(x) = exp(-d / delta)``:
         ``d`` the distance from the photon to the region of interest on the
-        top face, ``delta`` the diffusion length. Where ``w I(x)`` falls below
+        top face, ``delta`` the diffusion length (a diffusion heuristic, not a
+        bound: any positive ``I`` keeps the roulette unbiased, a poor one only
+        moves noise to where it is wrong). Where ``w I(x)`` falls below
         ``importance_floor`` times the entry weight, the photon survives with
         probability ``w I(x) / (importance_floor w_entry)`` and its weight is
         divided by that probability (unbiased: the expected weight is
@@ -528,9 +530,9 @@ def _event(plan: _Plan, p: dict, phase, xp: ArrayNamespace, rnd: Callable, state
         # the survivor's weight w / q (expected weight unchanged).
         lateral = xp.maximum(xp.sqrt(x * x + y * y) - p["imp_radius"], 0.0)
         distance = xp.sqrt(lateral * lateral + z * z)
-        bound = w * xp.exp(-distance * p["imp_inv_length"])
-        below = collide & (bound < p["imp_weight"])
-        q_imp = xp.where(below, xp.maximum(bound / p["imp_weight"], 1e-6), 1.0)
+        estimate = w * xp.exp(-distance * p["imp_inv_length"])
+        below = collide & (estimate < p["imp_weight"])
+        q_imp = xp.where(below, xp.maximum(estimate / p["imp_weight"], 1e-6), 1.0)
         q = xp.where(low, p["q_roulette"], 1.0) * q_imp
         survive = rnd() < q
         w_rr = xp.where(survive, w / q, 0.0)
@@ -867,7 +869,7 @@ def _assemble(images, totals, counts, photons, batches, scene, medium, settings,
     if plan.importance:
         skipped.append(
             f"{int(culled):,} of {int(photons):,} photons ({culled / photons:.1%}) ended by importance "
-            f"roulette once their bound on the remaining contribution to the image, w exp(-d / "
+            f"roulette once their estimated remaining contribution to the image, w exp(-d / "
             f"{1.0 / plan.importance_inv_length:.3g} mm) with d the distance to the "
             f"{plan.importance_radius:.3g} mm region about the entry point, fell below "
             f"{plan.importance_weight / plan.entry_weight:g} of an entering photon's (unbiased: "
