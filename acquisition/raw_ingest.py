@@ -118,14 +118,23 @@ def estimate_noise_model(g1: np.ndarray, g2: np.ndarray, valid: np.ndarray, patc
     if len(means) < 4:
         raise AcquisitionError("too few flat patches to estimate the sensor noise; is the image tiny?")
     x, y = np.array(means), np.array(variances)
-    # robust straight-line fit: two passes of least squares, dropping > 3 sigma outliers
+    # Robust weighted straight-line fit. A patch variance from n samples has a standard deviation
+    # of var * sqrt(2 / (n - 1)), so each patch is weighted by 1 / var^2 of the current line
+    # (iteratively reweighted least squares); otherwise the bright patches, whose variances are
+    # hundreds of times larger, decide the intercept b by extrapolation and it swings with the
+    # seed. Patches more than 3 of their own standard deviations off the line are dropped.
+    n_eff = 0.9 * patch * patch
     keep = np.ones(len(x), bool)
-    for _ in range(3):
-        design = np.column_stack([x[keep], np.ones(keep.sum())])
-        coef, *_ = np.linalg.lstsq(design, y[keep], rcond=None)
-        resid = y - (coef[0] * x + coef[1])
-        scale = 1.4826 * np.median(np.abs(resid[keep])) + 1e-12
-        keep = np.abs(resid) < 3.0 * scale + 0.05 * np.abs(y)
+    weight = np.ones(len(x))
+    coef = np.zeros(2)
+    for _ in range(6):
+        design = np.column_stack([x[keep], np.ones(keep.sum())]) * np.sqrt(weight[keep])[:, None]
+        coef, *_ = np.linalg.lstsq(design, y[keep] * np.sqrt(weight[keep]), rcond=None)
+        line = np.maximum(coef[0] * x + coef[1], 1e-6 * max(float(np.max(y)), 1e-12))
+        weight = 1.0 / line**2
+        keep = np.abs(y - line) < 3.0 * line * np.sqrt(2.0 / (n_eff - 1.0)) + 0.05 * np.abs(y)
+        if keep.sum() < 4:
+            keep = np.ones(len(x), bool)
     a, b = float(max(coef[0], 1e-6)), float(max(coef[1], 1e-6))
     return a, b
 

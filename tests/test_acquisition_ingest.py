@@ -72,8 +72,16 @@ def test_raw_signal_is_proportional_to_the_render_within_the_noise(acquisition, 
     assert abs(np.mean(z)) < 0.2 and np.mean(z**2) < 2.0
 
 
-def test_noise_model_recovers_the_sensor(acquisition):
-    acq, path = acquisition
+@pytest.mark.parametrize("seed", [21, 22])
+def test_noise_model_recovers_the_sensor(tmp_path, seed):
+    # The read-noise term b is the intercept of variance against signal: it needs dark patches.
+    # SCENE's 12.8 mm field is nearly all glow, which left b to extrapolation (it swung from 0 to
+    # 15 DN^2 with the render seed); a 38 mm field, like a real photo's, has the background.
+    scene = SlabScene(image_shape=(256, 256), pixel_pitch_mm=0.15, travel_direction_px=DIRECTION)
+    render = render_slab(scene, MEDIUM, TracerSettings(photons=600_000, seed=seed))
+    render.radiance = ndimage.gaussian_filter(render.radiance, 1.0)
+    path = tmp_path / "photo.dng"
+    acq = write_synthetic_acquisition(path, scene, MEDIUM, render=render, seed=3, include_entry_px=False)
     m = load_measurement(path)
     gain = acq.sensor.gain_dn_per_electron
     read_dn2 = (gain * acq.sensor.read_noise_electrons) ** 2
