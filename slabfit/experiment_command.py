@@ -20,14 +20,15 @@ EXAMPLES = """examples:
 
 
 def add_parser(sub) -> None:
-    from slabfit.serve_command import _settings_arguments
+    from slabfit.serve_command import add_settings_arguments
 
     parser = sub.add_parser("experiment", help="the triplet experiment: create, serve, simulate, export, analyse",
                             formatter_class=argparse.RawDescriptionHelpFormatter, epilog=EXAMPLES)
     actions = parser.add_subparsers(dest="action", required=True)
     create = actions.add_parser("create", help="an experiment from a stimulus set (prints observer links)",
                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=EXAMPLES)
-    create.add_argument("stimuli", help="a stimulus-set folder (stimuli.json + PNGs)")
+    create.add_argument("stimuli", help="a finished study folder (its exemplars) or a stimulus-set folder "
+                                        "(stimuli.json + PNGs)")
     create.add_argument("--lab", required=True, help="the lab that owns it (its keys see it)")
     create.add_argument("--name", default="")
     create.add_argument("--observers", type=int, default=15, help="main parts (Sec. 6.2: 15)")
@@ -39,17 +40,17 @@ def add_parser(sub) -> None:
     create.add_argument("--catch", type=int, default=0, help="catch trials per session")
     create.add_argument("--block", type=int, default=100, help="trials per block (100)")
     create.add_argument("--seed", type=int, default=0)
-    _settings_arguments(create)
+    add_settings_arguments(create)
     serve = actions.add_parser("serve", help="serve the experiment pages (slabfit serve without fit workers)")
     serve.add_argument("--host", default="127.0.0.1")
     serve.add_argument("--port", type=int, default=8000)
     serve.add_argument("--workers", type=int, default=0, help="fit workers as well (default none)")
     serve.add_argument("--max-upload-mb", type=float)
-    _settings_arguments(serve)
+    add_settings_arguments(serve)
     export = actions.add_parser("export", help="all responses as CSV or JSON (by the -o suffix)")
     export.add_argument("experiment")
     export.add_argument("-o", "--output", required=True, help="responses.csv or responses.json")
-    _settings_arguments(export)
+    add_settings_arguments(export)
     simulate = actions.add_parser("simulate", help="simulated observers through the HTTP API")
     simulate.add_argument("experiment")
     simulate.add_argument("--url", required=True, help="the running service, e.g. http://127.0.0.1:8000")
@@ -71,10 +72,10 @@ def add_parser(sub) -> None:
 
 
 def _sessions(args):
-    from slabfit.serve_command import _settings
+    from slabfit.serve_command import service_settings
     from slabfit.service.database import connect
 
-    settings = _settings(args)
+    settings = service_settings(args)
     settings.data_dir.mkdir(parents=True, exist_ok=True)
     engine, sessions = connect(settings.database_url)
     return settings, engine, sessions

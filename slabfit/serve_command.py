@@ -17,7 +17,7 @@ EXAMPLES = """examples:
 """
 
 
-def _settings_arguments(parser: argparse.ArgumentParser) -> None:
+def add_settings_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data-dir", help="uploads, jobs and the SQLite database (env SLABFIT_DATA_DIR; "
                                            "default ./slabfit-data)")
     parser.add_argument("--database-url", help="SQLAlchemy URL (env SLABFIT_DATABASE_URL; default SQLite)")
@@ -26,17 +26,17 @@ def _settings_arguments(parser: argparse.ArgumentParser) -> None:
 def add_parsers(sub) -> None:
     serve = sub.add_parser("serve", help="run the web service (uploads, fit jobs, reports)",
                            formatter_class=argparse.RawDescriptionHelpFormatter, epilog=EXAMPLES)
-    _settings_arguments(serve)
+    add_settings_arguments(serve)
     serve.add_argument("--host", default="127.0.0.1")
     serve.add_argument("--port", type=int, default=8000)
     serve.add_argument("--workers", type=int, default=1, help="fit worker processes (0: none here)")
     serve.add_argument("--max-upload-mb", type=float, help="largest upload (env SLABFIT_MAX_UPLOAD_BYTES)")
     worker = sub.add_parser("worker", help="run one fit worker on the service's database",
                             formatter_class=argparse.RawDescriptionHelpFormatter, epilog=EXAMPLES)
-    _settings_arguments(worker)
+    add_settings_arguments(worker)
     keys = sub.add_parser("keys", help="make, list and revoke API keys (one lab per key)",
                           formatter_class=argparse.RawDescriptionHelpFormatter, epilog=EXAMPLES)
-    _settings_arguments(keys)
+    add_settings_arguments(keys)
     actions = keys.add_subparsers(dest="action", required=True)
     create = actions.add_parser("create", help="a new key for LAB (printed once)")
     create.add_argument("lab")
@@ -45,7 +45,7 @@ def add_parsers(sub) -> None:
     revoke.add_argument("key")
 
 
-def _settings(args, **extra):
+def service_settings(args, **extra):
     from slabfit.service.settings import ServiceSettings, SettingsError
 
     try:
@@ -60,7 +60,7 @@ def run_serve(args) -> int:
     if args.workers < 0 or not 0 < args.port < 65536:
         raise InputError("--workers must be >= 0 and --port in 1..65535")
     limit = None if args.max_upload_mb is None else int(args.max_upload_mb * 2**20)
-    serve(_settings(args, max_upload_bytes=limit), host=args.host, port=args.port, workers=args.workers)
+    serve(service_settings(args, max_upload_bytes=limit), host=args.host, port=args.port, workers=args.workers)
     return 0
 
 
@@ -69,7 +69,7 @@ def run_worker(args) -> int:
 
     from slabfit.service import worker
 
-    settings = _settings(args)
+    settings = service_settings(args)
     os.environ.update(settings.to_environment())
     return worker.main()
 
@@ -78,7 +78,7 @@ def run_keys(args) -> int:
     from slabfit.service.api_keys import create_key, list_keys, revoke_key
     from slabfit.service.database import connect
 
-    settings = _settings(args)
+    settings = service_settings(args)
     settings.data_dir.mkdir(parents=True, exist_ok=True)
     engine, sessions = connect(settings.database_url)
     try:
