@@ -125,6 +125,13 @@ class FitResult:
         return cls(**json.loads(text))
 
 
+#: The tracer's roulette on small image deposits (``TracerSettings.deposit_floor``) keeps the image
+#: unbiased but makes dim pixels spiky; in the likelihood, whose variance includes the render's own,
+#: that biased fits (soap hg:0.5 truths: g 0.490-0.492 with the default 0.2, 0.499-0.507 without;
+#: benchmarks/fit_benchmark.py), at no gain in fit time. Fitting renders do without it.
+FIT_DEPOSIT_FLOOR = 0.0
+
+
 class ForwardModel:
     """Renders and scores a measurement for natural parameters of a family."""
 
@@ -148,8 +155,8 @@ class ForwardModel:
         return Medium(sigma_s, sigma_a, self.family.phase(values))
 
     def score(self, values, photons: int, seed: int) -> tuple[LikelihoodResult, object]:
-        render = render_slab(self.scene, self.medium(values), TracerSettings(photons=photons, seed=seed,
-                                                                               batches=8))
+        render = render_slab(self.scene, self.medium(values), TracerSettings(
+            photons=photons, seed=seed, batches=8, deposit_floor=FIT_DEPOSIT_FLOOR))
         self.renders += 1
         m = self.measurement
         if m.kind == "raw":
