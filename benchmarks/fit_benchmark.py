@@ -1,0 +1,236 @@
+"""Fitting: run time against error, the all-families time, and posterior coverage (issue 5).
+
+Truths are synthetic acquisitions written for this benchmark with many more
+photons than any fit uses (``TRUTH_PHOTONS``), so the truth's own render
+noise is small next to what is measured. Written to
+``benchmarks/results/fit.md`` (+ ``fit.json``, ``fit.png``):
+
+1. **Run time against error**: for each truth (soap and wax; HG, vMF and a
+   two-lobe mixture) its own family is fitted at photon budgets doubling
+   (evaluations grow with them); the errors |C-bar - truth| and
+   |D_C - truth| against the fit's seconds (medians over ``--repeats``
+   seeds). The issue's accuracy targets: 0.02 and 0.05.
+2. **All families** on a 256 x 256 soap acquisition at the default budget
+   of ``slabfit fit`` (issue 5's goal: under 60 s on 2 cores): seconds, the
+   winner, and whether it is the truth's family.
+3. **Posterior coverage** (``--coverage N``): N fresh noise realisations of
+   truths, each fitted and sampled (``fitting.posterior``); the fraction of
+   95 % intervals of C-bar and D_C that cover the truth (goal >= 90 %), and
+   the posterior's seconds (goal: under 5 minutes).
+
+The machine is shared: the 1-minute load average is recorded with each
+run; medians and ratios measured in one run are what to quote.
+
+Usage::
+
+    .venv/bin/python benchmarks/fit_benchmark.py [--quick] [--repeats N] [--coverage N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from acquisition.load import load_measurement  # noqa: E402
+from acquisition.synthetic import write_synthetic_acquisition  # noqa: E402
+from fitting.model_selection import fit_families  # noqa: E402
+from fitting.optimise import FitSettings, fit_family  # noqa: E402
+from renderer.phase import parse_phase  # noqa: E402
+from renderer.phase.families import family, family_of  # noqa: E402
+from renderer.slab_scene import Medium, SlabScene  # noqa: E402
+from renderer.slab_tracer import TracerSettings  # noqa: E402
+
+RESULTS = ROOT / "benchmarks" / "results"
+MEDIA = {"soap": (0.99, 0.01), "wax": (1.96, 0.04)}
+TRUTHS = [("soap", "hg:0.5"), ("soap", "vmf:2"), ("wax", "hg:0.9"), ("wax", "vmf:10"),
+          ("wax", "0.9*vmf:25+0.1*hg:-0.3")]
+TRUTH_PHOTONS = 8_000_000
+BUDGETS = [(4_000, 8), (8_000, 12), (16_000, 20), (32_000, 30)]
+
+
+def _load() -> float:
+    return os.getloadavg()[0]
+
+
+def _truth(folder: Path, medium: str, spec: str, shape=(128, 128), pitch=0.2, seed=0, photons=TRUTH_PHOTONS):
+    s, a = MEDIA[medium]
+    scene = SlabScene(image_shape=shape, pixel_pitch_mm=pitch)
+    name = f"{medium}_{spec.replace('*', 'x').replace(':', '').replace('+', '_')}_{seed}"
+    acq = write_synthetic_acquisition(folder / f"{name}.dng", scene, Medium(s, a, parse_phase(spec)),
+                                      TracerSettings(photons=photons, seed=seed + 7), seed=seed + 1000)
+    return folder / f"{name}.dng", acq
+
+
+def _errors(phase_spec: str, truth: str) -> tuple[float, float]:
+    p, t = parse_phase(phase_spec), parse_phase(truth)
+    return abs(p.mean_cosine - t.mean_cosine), abs(p.D_C - t.D_C)
+
+
+def time_against_error(folder: Path, repeats: int, budgets) -> list[dict]:
+    rows = []
+    for medium, spec in TRUTHS:
+        path, _ = _truth(folder, medium, spec)
+        m = load_measurement(path)
+        fam, _ = family_of(parse_phase(spec))
+        for photons, evaluations in budgets:
+            for r in range(repeats):
+                settings = FitSettings(photons=photons, global_evaluations=evaluations,
+                                       local_evaluations=evaluations, seed=1 + r)
+                started = time.perf_counter()
+                fit = fit_family(m, family(fam.name), settings)
+                seconds = time.perf_counter() - started
+                dc, dd = _errors(fit.phase, spec)
+                rows.append({"medium": medium, "truth": spec, "family": fam.name, "photons": photons,
+                             "evaluations": evaluations, "repeat": r, "seconds": seconds, "phase": fit.phase,
+                             "error_mean_cosine": dc, "error_D_C": dd, "load": _load()})
+                print(f"{medium} {spec} {photons} r{r}: {fit.phase} dC {dc:.4f} dD {dd:.4f} {seconds:.1f} s",
+                      file=sys.stderr)
+    return rows
+
+
+def all_families(folder: Path, photons: int = 30_000, evaluations: int = 40) -> dict:
+    path, _ = _truth(folder, "soap", "hg:0.5", shape=(256, 256), pitch=0.1, seed=11)
+    m = load_measurement(path)
+    started = time.perf_counter()
+    report = fit_families(m, None, settings=FitSettings(photons=photons, global_evaluations=evaluations,
+                                                        local_evaluations=evaluations))
+    seconds = time.perf_counter() - started
+    return {"seconds": seconds, "winner": report.best["family"], "phase": report.best["phase"],
+            "indistinguishable": report.indistinguishable, "per_family_seconds": {
+                e["family"]: e["seconds"] for e in report.families}, "load": _load(),
+            "photons": photons, "evaluations": evaluations}
+
+
+def coverage(folder: Path, cases: int, photons: int = 10_000, evaluations: int = 20) -> list[dict]:
+    from fitting.posterior import sample_posterior
+
+    rows = []
+    for n in range(cases):
+        medium, spec = TRUTHS[n % len(TRUTHS)]
+        path, _ = _truth(folder, medium, spec, seed=100 + n)
+        m = load_measurement(path)
+        fam, _ = family_of(parse_phase(spec))
+        settings = FitSettings(photons=photons, global_evaluations=evaluations, local_evaluations=evaluations,
+                               seed=1 + n)
+        fit = fit_family(m, family(fam.name), settings)
+        started = time.perf_counter()
+        post = sample_posterior(m, family(fam.name), fit, settings)
+        seconds = time.perf_counter() - started
+        t = parse_phase(spec)
+        row = {"medium": medium, "truth": spec, "family": fam.name, "seconds": seconds, "converged": post.converged,
+               "load": _load()}
+        for key, value in (("mean_cosine", t.mean_cosine), ("D_C", t.D_C)):
+            lo, hi = post.interval95[key]
+            row[f"{key}_interval95"] = [lo, hi]
+            row[f"{key}_covered"] = bool(lo <= value <= hi)
+        rows.append(row)
+        print(f"coverage {n}: {spec} C {row['mean_cosine_covered']} D {row['D_C_covered']} {seconds:.0f} s",
+              file=sys.stderr)
+    return rows
+
+
+def _median(rows, key):
+    return float(np.median([r[key] for r in rows])) if rows else float("nan")
+
+
+def write(results: dict) -> None:
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / "fit.json").write_text(json.dumps(results, indent=1) + "\n")
+    lines = ["# Fitting: run time against error", "",
+             f"Written by `benchmarks/fit_benchmark.py` on {results['date']} (commit `{results['commit']}`), "
+             f"{os.cpu_count()} cores; truths rendered with {TRUTH_PHOTONS:,} photons (128 x 128 px of 0.2 mm "
+             "unless stated). The machine is shared: the load average is recorded per row; quote medians.", "",
+             "## Own family, budgets doubling", "",
+             "| truth | medium | photons | evaluations | seconds (median) | abs err C-bar (median) | "
+             "abs err D_C (median) | load |", "|---|---|---:|---:|---:|---:|---:|---:|"]
+    rows = results["time_against_error"]
+    for medium, spec in TRUTHS:
+        for photons, evaluations in results["budgets"]:
+            sel = [r for r in rows if r["truth"] == spec and r["medium"] == medium and r["photons"] == photons]
+            if sel:
+                lines.append(f"| `{spec}` | {medium} | {photons:,} | {evaluations} | {_median(sel, 'seconds'):.1f} | "
+                             f"{_median(sel, 'error_mean_cosine'):.4f} | {_median(sel, 'error_D_C'):.4f} | "
+                             f"{_median(sel, 'load'):.1f} |")
+    if results.get("all_families"):
+        a = results["all_families"]
+        lines += ["", "## All eight families, 256 x 256 soap (truth `hg:0.5`)", "",
+                  f"{a['seconds']:.0f} s at {a['photons']:,} photons and {a['evaluations']} evaluations per stage "
+                  f"(goal: under 60 s); winner `{a['phase']}` ({a['winner']}); indistinguishable (dBIC < 10): "
+                  f"{', '.join(a['indistinguishable']) or 'none'}; load {a['load']:.1f}. Per family: "
+                  + ", ".join(f"{k} {v:.0f} s" for k, v in a["per_family_seconds"].items()) + "."]
+    cov = results.get("coverage") or []
+    if cov:
+        c_ok = sum(r["mean_cosine_covered"] for r in cov)
+        d_ok = sum(r["D_C_covered"] for r in cov)
+        lines += ["", "## Posterior coverage", "",
+                  f"{len(cov)} cases: the 95 % interval covers the true C-bar in {c_ok} ({c_ok / len(cov):.0%}) "
+                  f"and the true D_C in {d_ok} ({d_ok / len(cov):.0%}) (goal >= 90 %); posterior seconds median "
+                  f"{_median(cov, 'seconds'):.0f} (goal under 300).", "",
+                  "| truth | medium | C-bar 95 % | covered | D_C 95 % | covered | s |", "|---|---|---|---|---|---|---:|"]
+        for r in cov:
+            lines.append(f"| `{r['truth']}` | {r['medium']} | [{r['mean_cosine_interval95'][0]:.4f}, "
+                         f"{r['mean_cosine_interval95'][1]:.4f}] | {r['mean_cosine_covered']} | "
+                         f"[{r['D_C_interval95'][0]:.4f}, {r['D_C_interval95'][1]:.4f}] | {r['D_C_covered']} | "
+                         f"{r['seconds']:.0f} |")
+    (RESULTS / "fit.md").write_text("\n".join(lines) + "\n")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    for medium, spec in TRUTHS:
+        pts = []
+        for photons, _ in results["budgets"]:
+            sel = [r for r in rows if r["truth"] == spec and r["medium"] == medium and r["photons"] == photons]
+            if sel:
+                pts.append((_median(sel, "seconds"), _median(sel, "error_mean_cosine"), _median(sel, "error_D_C")))
+        if pts:
+            p = np.array(pts)
+            axes[0].loglog(p[:, 0], np.maximum(p[:, 1], 1e-5), "o-", label=f"{medium} {spec}")
+            axes[1].loglog(p[:, 0], np.maximum(p[:, 2], 1e-5), "o-", label=f"{medium} {spec}")
+    for ax, name, goal in ((axes[0], "|C-bar - truth|", 0.02), (axes[1], "|D_C - truth|", 0.05)):
+        ax.axhline(goal, color="k", ls="--", lw=0.8)
+        ax.set_xlabel("fit seconds")
+        ax.set_ylabel(name)
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(RESULTS / "fit.png", dpi=110)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--quick", action="store_true", help="two budgets, no all-families run")
+    parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--coverage", type=int, default=0, help="posterior coverage cases (0: none)")
+    args = parser.parse_args(argv)
+    budgets = BUDGETS[:2] if args.quick else BUDGETS
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
+                            text=True).stdout.strip()
+    results = {"date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+               "commit": commit, "budgets": budgets}
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        results["time_against_error"] = time_against_error(folder, args.repeats, budgets)
+        results["all_families"] = None if args.quick else all_families(folder)
+        results["coverage"] = coverage(folder, args.coverage) if args.coverage else []
+    write(results)
+    print(f"wrote {RESULTS / 'fit.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
