@@ -125,11 +125,18 @@ class FitResult:
         return cls(**json.loads(text))
 
 
-#: The tracer's roulette on small image deposits (``TracerSettings.deposit_floor``) keeps the image
-#: unbiased but makes dim pixels spiky; in the likelihood, whose variance includes the render's own,
-#: that biased fits (soap hg:0.5 truths: g 0.490-0.492 with the default 0.2, 0.499-0.507 without;
-#: benchmarks/fit_benchmark.py), at no gain in fit time. Fitting renders do without it.
-FIT_DEPOSIT_FLOOR = 0.0
+#: Tracer settings of the fitting renders, where they differ from ``TracerSettings``' defaults.
+#: Both defaults keep each image unbiased but hurt the fit:
+#:
+#: * ``lane_photons`` > 1 (a SIMD lane traces several photons in a row) breaks common random
+#:   numbers: a photon's random stream then depends on how many numbers the photons before it in
+#:   its lane drew, so a small change of the parameters changes every later walk and the objective
+#:   is no longer smooth in them. Fits of the ``soap_hg`` sample (truth g = 0.5, 10k photons, 20
+#:   evaluations): 0.4905 with 16 lanes' photons, 0.5005 with 1 (0.4996 with the plain tracer);
+#: * the roulette on small deposits (``deposit_floor``) makes dim pixels spiky, which the
+#:   likelihood's render-variance term rewards (fresh soap hg:0.5 truths: g 0.490-0.492 with it,
+#:   0.499-0.507 without; ``benchmarks/fit_benchmark.py``).
+FIT_TRACER_OVERRIDES = {"lane_photons": 1, "deposit_floor": 0.0}
 
 
 class ForwardModel:
@@ -156,7 +163,7 @@ class ForwardModel:
 
     def score(self, values, photons: int, seed: int) -> tuple[LikelihoodResult, object]:
         render = render_slab(self.scene, self.medium(values), TracerSettings(
-            photons=photons, seed=seed, batches=8, deposit_floor=FIT_DEPOSIT_FLOOR))
+            photons=photons, seed=seed, batches=8, **FIT_TRACER_OVERRIDES))
         self.renders += 1
         m = self.measurement
         if m.kind == "raw":

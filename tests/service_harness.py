@@ -3,7 +3,7 @@
 The web server runs in a thread of the test process (so tests can stop and
 restart it); workers are real ``python -m slabfit.service.worker``
 processes, so killing one is a real crash. Fits are made tiny (one family,
-1000 photons, 4 renders a stage, no posterior) so a job takes seconds.
+4000 photons, 8 renders a stage, no posterior) so a job takes seconds.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ SAMPLES = Path(__file__).resolve().parents[1] / "samples"
 
 
 def tiny_settings(data_dir, database_url: str = "", **changes) -> ServiceSettings:
-    base = dict(data_dir=data_dir, database_url=database_url, families="hg", photons=1000, evaluations=4,
+    base = dict(data_dir=data_dir, database_url=database_url, families="hg", photons=4000, evaluations=8,
                 posterior=False, lease_seconds=3.0, poll_seconds=0.1, max_upload_bytes=20 * 2**20)
     base.update(changes)
     return ServiceSettings(**base)

@@ -49,7 +49,7 @@ def test_upload_is_fitted_and_the_result_has_fit_contours_and_placement(service,
     best = data["fit"]["best"]
     truth = json.loads((SAMPLES / "soap_hg.truth.json").read_text())
     assert best["family"] == "hg"
-    # the tiny budget (1000 photons, 4 renders a stage) still lands near the truth (g = 0.5)
+    # the small budget (4000 photons, 8 renders a stage) still lands near the truth (g = 0.5)
     assert abs(best["mean_cosine"] - truth["phase_description"]["mean_cosine"]) < 0.1, best
     assert data["contours"]["shape_class"] in ("teardrop", "apple")
     assert set(data["placement"]["point"]) >= {"C2", "D_C"}
