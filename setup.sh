@@ -39,6 +39,5 @@ fi
 # cblearn (STE, t-STE, CKL baselines of the perceptual analysis) pins numpy~=1.26, which would
 # downgrade numpy under opencv-contrib 5 (numpy >= 2) and break it; cblearn runs on numpy 2
 # (tests/test_perceptual_embedding.py checks), so it is installed without its pins.
-.venv/bin/python -m pip install -q "numba>=0.60" "sparse>=0.15"
 .venv/bin/python -m pip install -q --no-deps "cblearn==0.4.0"
 echo "setup.sh: done. Activate with: source .venv/bin/activate"
