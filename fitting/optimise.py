@@ -138,6 +138,11 @@ class FitResult:
 #:   0.499-0.507 without; ``benchmarks/fit_benchmark.py``).
 FIT_TRACER_OVERRIDES = {"lane_photons": 1, "deposit_floor": 0.0}
 
+#: The verification render is redone with 4x the photons (at most this many times) while the
+#: render's variance exceeds this share of the data's over the glow (``ForwardModel.render_noise_share``).
+VERIFY_NOISE_SHARE = 0.25
+VERIFY_MAX_DOUBLINGS = 2
+
 
 class ForwardModel:
     """Renders and scores a measurement for natural parameters of a family."""
@@ -160,6 +165,16 @@ class ForwardModel:
         fitted = self.family.medium(values)
         sigma_s, sigma_a = fitted if fitted is not None else self.coefficients
         return Medium(sigma_s, sigma_a, self.family.phase(values))
+
+    def render_noise_share(self, render, scale: float) -> float:
+        """Median over the glow of the render's variance over the data's (RAW); 0 for posterised data."""
+        m = self.measurement
+        if m.kind != "raw":
+            return 0.0
+        glow = m.valid & (render.radiance > 0.05 * float(np.max(render.radiance)))
+        if not glow.any():
+            return 0.0
+        return float(np.median(scale * scale * render.stderr[glow] ** 2 / np.maximum(m.variance[glow], 1e-300)))
 
     def score(self, values, photons: int, seed: int) -> tuple[LikelihoodResult, object]:
         render = render_slab(self.scene, self.medium(values), TracerSettings(
@@ -242,8 +257,16 @@ def fit_family(measurement: Measurement, family: Family, settings: FitSettings |
     if best["unit"] is not None and local.last_optimum_value() > best["value"]:
         x = best["unit"]
     values = family.from_unit(x)
-    # verification with a fresh render
-    like, render = model.score(values, 16 * settings.photons, settings.seed + 1000)
+    # verification with a fresh render, with photons enough that the render's own variance is a
+    # small part of the data's (else families are ranked by how noisy their renders are)
+    photons = 16 * settings.photons
+    like, render = model.score(values, photons, settings.seed + 1000)
+    for extra in range(VERIFY_MAX_DOUBLINGS):
+        if model.render_noise_share(render, like.scale) <= VERIFY_NOISE_SHARE:
+            break
+        photons *= 4
+        like, render = model.score(values, photons, settings.seed + 1001 + extra)
+    status["verification_photons"] = int(photons)
     phase = family.phase(values)
     d = describe(phase)
     success = code > 0 and math.isfinite(like.log_likelihood) and like.log_likelihood > -1e299
