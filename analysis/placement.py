@@ -28,7 +28,7 @@ from analysis.phase_function_set import study_phase_functions
 from renderer.phase import PhaseFunction
 from renderer.phase.families import FAMILIES
 
-__all__ = ["Placement", "place", "place_in_embedding", "posterior_phases", "SHIPPED_EMBEDDING"]
+__all__ = ["Placement", "place", "place_posterior", "place_in_embedding", "posterior_phases", "SHIPPED_EMBEDDING"]
 
 #: The embedding data file shipped with slabfit (``slabfit study run laptop``), if present.
 SHIPPED_EMBEDDING = Path(__file__).with_name("data") / "study_embedding.json"
@@ -73,6 +73,15 @@ def posterior_phases(family_name: str, samples: dict | None) -> list | None:
     if not all(n in samples for n in fam.names):
         return None
     return [fam.phase([samples[n][i] for n in fam.names]) for i in range(len(samples[fam.names[0]]))]
+
+
+def place_posterior(phase: PhaseFunction, family_name: str, samples: dict, embedding_file=None) -> Placement:
+    """Place a fit from its posterior ``samples`` (by name: ``mean_cosine``, ``D_C`` and the family's
+    parameters): the point is their median, with intervals, and the samples are placed in the
+    embedding too. M_C of each sample comes from its D_C (Eq. 9 inverted)."""
+    dc = np.maximum(np.asarray(samples["D_C"], dtype=np.float64), 1.0)
+    return place(phase, mean_cosine_samples=samples["mean_cosine"], second_moment_samples=1.0 - 1.0 / (dc * dc),
+                 embedding_file=embedding_file, sample_phases=posterior_phases(family_name, samples))
 
 
 def place_in_embedding(phase: PhaseFunction, embedding_file, samples: list | None = None,

@@ -73,7 +73,7 @@ def add_place_parser(sub) -> None:
 def run_place(args) -> int:
     from pathlib import Path
 
-    from analysis.placement import place, posterior_phases
+    from analysis.placement import place, place_posterior
     from renderer.phase import parse_phase
 
     source = Path(args.source)
@@ -93,10 +93,7 @@ def run_place(args) -> int:
         raise InputError(f"{embedding}: no such embedding file")
     try:
         if cloud:  # the posterior's samples: the point is their median, with intervals (Sec. 7.1 axes)
-            dc = [max(float(d), 1.0) for d in cloud["D_C"]]
-            placement = place(phase, mean_cosine_samples=cloud["mean_cosine"],
-                              second_moment_samples=[1.0 - 1.0 / (d * d) for d in dc], embedding_file=embedding,
-                              sample_phases=posterior_phases(best["family"], cloud))
+            placement = place_posterior(phase, best["family"], cloud, embedding_file=embedding)
         else:
             placement = place(phase, embedding_file=embedding)
     except ValueError as err:

@@ -155,7 +155,7 @@ def _space(fit_report, posterior) -> str:
 
 def _placement(best: dict, posterior) -> str:
     """The best fit placed among the study's phase functions (and in its embedding, when shipped)."""
-    from analysis.placement import place, posterior_phases
+    from analysis.placement import place, place_posterior
     from renderer.phase import parse_phase
     from slabfit.plots import plot_appearance_space
 
@@ -163,10 +163,7 @@ def _placement(best: dict, posterior) -> str:
     cloud = None
     if posterior is not None:
         cloud = {k: posterior.samples[k] for k in ("C2", "D_C")}
-        dc = np.maximum(np.asarray(posterior.samples["D_C"], dtype=np.float64), 1.0)
-        placement = place(phase, mean_cosine_samples=posterior.samples["mean_cosine"],
-                          second_moment_samples=1.0 - 1.0 / (dc * dc),
-                          sample_phases=posterior_phases(best["family"], posterior.samples))
+        placement = place_posterior(phase, best["family"], posterior.samples)
     else:
         placement = place(phase)
     return _png_from(lambda b: plot_appearance_space(placement, best["phase"], b, cloud))

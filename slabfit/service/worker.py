@@ -146,7 +146,7 @@ class Worker:
 
     def _fit(self, job_id: str, progress) -> tuple[dict, dict, bool]:
         from acquisition.load import load_measurement
-        from analysis.placement import place
+        from analysis.placement import place, place_posterior
         from renderer.phase import parse_phase
         from slabfit.fit_pipeline import fit_photo, parse_family_list, write_report
         from slabfit.service.uploads import materialise
@@ -168,7 +168,10 @@ class Worker:
                          title=acq.original_name or f"acquisition {acq.id}")
             has_report = True
         best = outcome.report.best
-        placement = place(parse_phase(best["phase"])).to_dict()
+        phase = parse_phase(best["phase"])
+        post = outcome.posterior
+        placement = (place_posterior(phase, best["family"], post.samples) if post is not None
+                     else place(phase)).to_dict()
         result = {"job_id": job_id, "acquisition_id": acq.id, "fit": json.loads(outcome.report.to_json()),
                   "contours": outcome.contours.to_dict() if outcome.contours is not None else None,
                   "placement": placement, "seconds": time.perf_counter() - started}
