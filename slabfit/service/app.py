@@ -218,13 +218,16 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
         redirect.delete_cookie(COOKIE)
         return redirect
 
-    @app.get("/", response_class=HTMLResponse)
-    def home(lab: Lab = Depends(page_lab), s=Depends(session)):
+    def home_html(s, lab: Lab, message: str = "") -> str:
         rows = list(s.scalars(select(Acquisition).where(Acquisition.lab_id == lab.id)
                               .order_by(Acquisition.created_at.desc()).limit(200)))
         latest = latest_jobs(s, [a.id for a in rows])
         return pages.home_page(lab.name, [_acquisition_dict(a, latest.get(a.id)) for a in rows],
-                               settings.families)
+                               settings.families, message=message)
+
+    @app.get("/", response_class=HTMLResponse)
+    def home(lab: Lab = Depends(page_lab), s=Depends(session)):
+        return home_html(s, lab)
 
     @app.post("/upload")
     def upload_page(photo: UploadFile = File(...), sidecar: UploadFile = File(...), families: str = Form(""),
@@ -233,12 +236,7 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
         try:
             result = upload(s, lab, photo, sidecar, families, fit_medium, posterior)
         except UploadRejected as err:
-            rows = list(s.scalars(select(Acquisition).where(Acquisition.lab_id == lab.id)
-                                  .order_by(Acquisition.created_at.desc()).limit(200)))
-            latest = latest_jobs(s, [a.id for a in rows])
-            return HTMLResponse(pages.home_page(lab.name, [_acquisition_dict(a, latest.get(a.id)) for a in rows],
-                                                settings.families, message=f"Upload refused: {err}"),
-                                status_code=422)
+            return HTMLResponse(home_html(s, lab, f"Upload refused: {err}"), status_code=422)
         return RedirectResponse(f"/jobs/{result.job.id}", status_code=303)
 
     @app.get("/jobs/{job_id}", response_class=HTMLResponse)
