@@ -126,17 +126,12 @@ class FitResult:
 
 
 #: Tracer settings of the fitting renders, where they differ from ``TracerSettings``' defaults.
-#: Both defaults keep each image unbiased but hurt the fit:
-#:
-#: * ``lane_photons`` > 1 (a SIMD lane traces several photons in a row) breaks common random
-#:   numbers: a photon's random stream then depends on how many numbers the photons before it in
-#:   its lane drew, so a small change of the parameters changes every later walk and the objective
-#:   is no longer smooth in them. Fits of the ``soap_hg`` sample (truth g = 0.5, 10k photons, 20
-#:   evaluations): 0.4905 with 16 lanes' photons, 0.5005 with 1 (0.4996 with the plain tracer);
-#: * the roulette on small deposits (``deposit_floor``) makes dim pixels spiky, which the
-#:   likelihood's render-variance term rewards (fresh soap hg:0.5 truths: g 0.490-0.492 with it,
-#:   0.499-0.507 without; ``benchmarks/fit_benchmark.py``).
-FIT_TRACER_OVERRIDES = {"lane_photons": 1, "deposit_floor": 0.0}
+#: The roulette on small deposits (``deposit_floor``) keeps each image unbiased but makes dim
+#: pixels spiky, which the likelihood's render-variance term rewards (fresh soap hg:0.5 truths:
+#: g 0.490-0.492 with it, 0.499-0.507 without; ``benchmarks/fit_benchmark.py``).
+#: Lane packing (``lane_photons`` > 1, 3.5x faster) keeps common random numbers because every
+#: photon has its own random stream (``renderer.slab_tracer``; ``tests/test_common_random_numbers.py``).
+FIT_TRACER_OVERRIDES = {"deposit_floor": 0.0}
 
 #: The verification render is redone with 4x the photons (at most this many times) while the
 #: render's variance exceeds this share of the data's over the glow (``ForwardModel.render_noise_share``).

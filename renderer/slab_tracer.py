@@ -728,8 +728,11 @@ def _trace_drjit_lanes(plan, phase, n, seed, chunk, batches, image_size, lane_ph
     start_x, start_y, *_ = _start(plan, start_rng.next_float32(), start_rng.next_float32(), xp)
     dr.eval(start_x, start_y)
     lane = dr.arange(m.UInt32, lanes)
-    rng = m.PCG32(size=lanes, initstate=dr.opaque(m.UInt64, seed * 1_000_003 + chunk),
-                  initseq=m.UInt64(lane))
+    # every photon has its own stream (sequence = its index in the chunk), so its walk does not
+    # depend on how many numbers the photons before it in its lane drew: common random numbers
+    # hold across parameter changes (a lane reseeds when it starts its next photon)
+    initstate = dr.opaque(m.UInt64, seed * 1_000_003 + chunk)
+    rng = m.PCG32(size=lanes, initstate=initstate, initseq=m.UInt64(lane))
     n_photons, n_lanes = dr.opaque(m.UInt32, n), dr.opaque(m.UInt32, lanes)
     zeros = dr.zeros(m.Float, lanes)
     p = _plan_values(plan, xp, zeros)
@@ -768,6 +771,10 @@ def _trace_drjit_lanes(plan, phase, n, seed, chunk, batches, image_size, lane_ph
         new[4] = dr.select(more, 0.0, new[4])
         new[5] = dr.select(more, -plan.cos_t, new[5])
         new[6] = dr.select(more, plan.entry_weight, new[6])
+        fresh = m.PCG32(rng_state)
+        fresh.seed(initstate, m.UInt64(ident))
+        rng_state.state = dr.select(more, fresh.state, rng_state.state)
+        rng_state.inc = dr.select(more, fresh.inc, rng_state.inc)
         return (rng_state, count, sums, *new)
 
     initial = (rng, count, sums, *photon, zeros, zeros, zeros, zeros, zeros, zeros, zeros, batch_offset)

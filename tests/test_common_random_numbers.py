@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from acquisition.load import load_measurement
 from fitting.optimise import FIT_TRACER_OVERRIDES, ForwardModel
@@ -14,20 +15,23 @@ from renderer.slab_tracer import TracerSettings, render_slab
 SAMPLES = Path(__file__).resolve().parents[1] / "samples"
 
 
-def _change(model, settings, g0, g1):
-    a = render_slab(model.scene, model.medium([g0]), settings).radiance
-    b = render_slab(model.scene, model.medium([g1]), settings).radiance
+def _relative_change(model, a_settings, b_settings, g0, g1):
+    a = render_slab(model.scene, model.medium([g0]), a_settings).radiance
+    b = render_slab(model.scene, model.medium([g1]), b_settings).radiance
     glow = a > 0.05 * a.max()
     return float(np.median(np.abs(b[glow] - a[glow]) / a[glow]))
 
 
-def test_fitting_renders_change_smoothly_with_the_parameters():
+@pytest.mark.parametrize("lane_photons", [1, 16])
+def test_fitting_renders_change_smoothly_with_the_parameters(lane_photons):
     model = ForwardModel(load_measurement(SAMPLES / "soap_hg.dng"), family("hg"))
-    fit = TracerSettings(photons=20_000, seed=3, batches=8, **FIT_TRACER_OVERRIDES)
-    lanes = TracerSettings(photons=20_000, seed=3, batches=8, lane_photons=16, deposit_floor=0.0)
-    smooth = _change(model, fit, 0.5, 0.5005)
-    broken = _change(model, lanes, 0.5, 0.5005)
-    # with one photon per lane the walks are the same walks, bent a little: the change is far
-    # below the Monte Carlo noise that several photons per lane bring back (measured: median
-    # relative change 0.0036 against 0.0137; the roulette decisions that flip keep it above zero)
-    assert smooth < 0.5 * broken, (smooth, broken)
+    settings = dict(photons=20_000, batches=8, **{**FIT_TRACER_OVERRIDES, "lane_photons": lane_photons})
+    same = TracerSettings(seed=3, **settings)
+    other = TracerSettings(seed=4, **settings)
+    smooth = _relative_change(model, same, same, 0.5, 0.5005)
+    noise = _relative_change(model, same, other, 0.5, 0.5)
+    # the same seed walks the same walks, bent a little: the change is far below the Monte
+    # Carlo noise of a new seed (measured at 200k photons: 0.0015 (1 photon per lane) and 0.0019
+    # (16, each photon its own stream) against 0.011; before photons had their own streams a
+    # lane's later photons took other walks and 16 per lane gave 0.0137 at 20k photons)
+    assert smooth < 0.3 * noise, (smooth, noise)
