@@ -12,6 +12,16 @@ Coordinates: the measurement's grid may be coarser than the photograph's
 grid_offset`` maps grid coordinates to the photograph's pixel coordinates
 (pixel centres at integers in both), and ``pixel_pitch_mm`` is the grid's
 pitch. ``registration`` is in grid coordinates.
+
+What a grid pixel measures: a RAW cell's signal is a weighted mean of its
+four photosites (``acquisition.raw_ingest`` step 5: inverse-variance weights
+of the channels at the laser wavelength, so mostly the two green sites, on
+a diagonal), not the mean over the cell's area. Where the glow changes
+within a cell (a sharp single-scattering spike at 0.2 mm photosites) the two
+differ by many noise sigmas (wax hg:0.9: chi2/pixel 5.5 against 0.9 for the
+exact model, and g fitted 0.884). So a render is made on the photosite grid
+(:meth:`Measurement.to_scene_kwargs`) and sampled as the cells were
+(:meth:`Measurement.cells_from_render`, ``cell_weights``).
 """
 
 from __future__ import annotations
@@ -65,6 +75,10 @@ class Measurement:
         ``{"a": ..., "b": ...}`` with variance = a * signal + b (signal units).
     source : dict
         ``path``, ``sha256``, ``format`` of the input file.
+    cell_weights : ndarray or None, shape (4, rows, cols)
+        RAW: the weight of each photosite of a cell in its signal, in the
+        order (0, 0), (0, 1), (1, 0), (1, 1) of the 2x2 cell; they sum to 1.
+        None: a grid pixel measures the mean over its area (posterised input).
     """
 
     kind: str
@@ -81,20 +95,58 @@ class Measurement:
     sidecar: Sidecar
     noise_model: dict = field(default_factory=dict)
     source: dict = field(default_factory=dict)
+    cell_weights: np.ndarray | None = None
 
-    _ARRAYS = ("signal", "variance", "valid", "band")
+    _ARRAYS = ("signal", "variance", "valid", "band", "cell_weights")
 
     @property
     def shape(self) -> tuple[int, int]:
         return tuple(self.valid.shape)
 
     def to_scene_kwargs(self) -> dict:
-        """SlabScene arguments for rendering this measurement's grid."""
+        """SlabScene arguments for rendering what this measurement sees.
+
+        The grid itself, or, with ``cell_weights``, the photosite grid (2x the
+        cells per axis, half the pitch; a cell's centre ``c`` is at photosite
+        coordinate ``2 c + 0.5``): sample the render with :meth:`cells_from_render`.
+        """
         laser, slab = self.sidecar.laser, self.sidecar.slab
+        pitch, shape, entry = self.pixel_pitch_mm, self.shape, self.registration.entry_px
+        if self.cell_weights is not None:
+            pitch, shape = pitch / 2.0, (2 * shape[0], 2 * shape[1])
+            entry = (2.0 * entry[0] + 0.5, 2.0 * entry[1] + 0.5)
         return dict(thickness_mm=slab.thickness_mm, ior=slab.ior, incidence_deg=laser.incidence_deg,
-                    beam_radius_mm=laser.beam_radius_mm, pixel_pitch_mm=self.pixel_pitch_mm,
-                    image_shape=self.shape, entry_px=self.registration.entry_px,
+                    beam_radius_mm=laser.beam_radius_mm, pixel_pitch_mm=pitch,
+                    image_shape=shape, entry_px=entry,
                     travel_direction_px=self.registration.travel_direction_px)
+
+    def cells_from_render(self, radiance, variance=None, batch_radiance=None):
+        """A render made with :meth:`to_scene_kwargs` -> (image, variance) on this measurement's grid.
+
+        With ``cell_weights`` each cell is the weighted sum of its photosites'
+        radiance. Its variance comes from the render's per-batch estimates
+        (``batch_radiance``, shape (batches, rows, cols)) when given: neighbouring
+        photosites are lit by the same photons, so their errors are correlated
+        (the squared-weights sum of their variances, the fallback, is 20 %
+        low for the soap sample at 32k photons). Without ``cell_weights`` the
+        render is already on the grid.
+        """
+        radiance = np.asarray(radiance, dtype=np.float64)
+        if self.cell_weights is None:
+            return radiance, (None if variance is None else np.asarray(variance, dtype=np.float64))
+        rows, cols = self.shape
+        w = self.cell_weights
+
+        def sample(a, weights):
+            a = np.asarray(a, dtype=np.float64).reshape(*a.shape[:-2], rows, 2, cols, 2)
+            sites = (a[..., 0, :, 0], a[..., 0, :, 1], a[..., 1, :, 0], a[..., 1, :, 1])
+            return sum(wk * site for wk, site in zip(weights, sites))
+
+        image = sample(radiance, w)
+        if batch_radiance is not None:
+            batches = sample(np.asarray(batch_radiance, dtype=np.float64), w)
+            return image, batches.var(axis=0, ddof=1) / batches.shape[0]
+        return image, (None if variance is None else sample(variance, w * w))
 
     def save(self, path) -> Path:
         """Write to one ``.npz`` file (arrays, and the metadata as JSON)."""
@@ -122,4 +174,4 @@ class Measurement:
                    registration=Registration.from_dict(meta["registration"]),
                    saturation_fraction=meta["saturation_fraction"],
                    sidecar=Sidecar.from_dict(meta["sidecar"]), noise_model=meta["noise_model"],
-                   source=meta["source"])
+                   source=meta["source"], cell_weights=arrays["cell_weights"])

@@ -196,6 +196,8 @@ def read_raw(path, sidecar: Sidecar | None = None, dark_frame=None) -> Measureme
         info = np.sum(r[:, None, None] * weight, axis=0)
         estimate = np.sum(weight * x, axis=0) / info
     variance = 1.0 / info
+    # what each photosite contributes to its cell's signal (Measurement.cells_from_render)
+    cell_weights = (r[:, None, None] * weight / info[None]).astype(np.float32)
     # the glow: cells well above the noise (or saturated)
     glow = ndimage.gaussian_filter(np.where(valid, estimate, 0.0), 1.0) > 10.0 * math.sqrt(b) + 0.01 * (
         np.max(np.where(valid, estimate, 0.0)))
@@ -222,4 +224,5 @@ def read_raw(path, sidecar: Sidecar | None = None, dark_frame=None) -> Measureme
         noise_model={"a": a, "b": b, "units": "DN above black (green-equivalent)"},
         source={"path": str(path), "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
                 "format": path.suffix.lower().lstrip(".")},
+        cell_weights=cell_weights,
     )

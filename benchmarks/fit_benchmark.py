@@ -23,7 +23,7 @@ run; medians and ratios measured in one run are what to quote.
 
 Usage::
 
-    .venv/bin/python benchmarks/fit_benchmark.py [--quick] [--repeats N] [--coverage N]
+    .venv/bin/python benchmarks/fit_benchmark.py [--quick] [--repeats N] [--coverage N] [--only SECTION]
 """
 
 from __future__ import annotations
@@ -151,7 +151,9 @@ def write(results: dict) -> None:
     lines = ["# Fitting: run time against error", "",
              f"Written by `benchmarks/fit_benchmark.py` on {results['date']} (commit `{results['commit']}`), "
              f"{os.cpu_count()} cores; truths rendered with {TRUTH_PHOTONS:,} photons (128 x 128 px of 0.2 mm "
-             "unless stated). The machine is shared: the load average is recorded per row; quote medians.", "",
+             "unless stated). The machine is shared: the load average is recorded per row; quote medians."
+             + (f" Rerun at this commit: {', '.join(results['sections_rerun'])}; the other sections are from "
+                f"commit `{results['other_sections_from']}`." if results.get("sections_rerun") else ""), "",
              "## Own family, budgets doubling", "",
              "| truth | medium | photons | evaluations | seconds (median) | abs err C-bar (median) | "
              "abs err D_C (median) | load |", "|---|---|---:|---:|---:|---:|---:|---:|"]
@@ -216,17 +218,34 @@ def main(argv=None) -> int:
     parser.add_argument("--quick", action="store_true", help="two budgets, no all-families run")
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--coverage", type=int, default=0, help="posterior coverage cases (0: none)")
+    parser.add_argument("--only", choices=["time", "families", "coverage"], action="append",
+                        help="run only these sections (repeatable); the others are kept from fit.json")
     args = parser.parse_args(argv)
     budgets = BUDGETS[:2] if args.quick else BUDGETS
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
                             text=True).stdout.strip()
+    sections = set(args.only or ["time", "families", "coverage"])
+    previous = json.loads((RESULTS / "fit.json").read_text()) if args.only and (RESULTS / "fit.json").exists() else {}
     results = {"date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-               "commit": commit, "budgets": budgets}
+               "commit": commit, "budgets": previous.get("budgets", budgets)}
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
-        results["time_against_error"] = time_against_error(folder, args.repeats, budgets)
-        results["all_families"] = None if args.quick else all_families(folder)
-        results["coverage"] = coverage(folder, args.coverage) if args.coverage else []
+        if "time" in sections:
+            results["budgets"] = budgets
+            results["time_against_error"] = time_against_error(folder, args.repeats, budgets)
+        else:
+            results["time_against_error"] = previous.get("time_against_error", [])
+        if "families" in sections and not args.quick:
+            results["all_families"] = all_families(folder)
+        else:
+            results["all_families"] = previous.get("all_families")
+        if "coverage" in sections and args.coverage:
+            results["coverage"] = coverage(folder, args.coverage)
+        else:
+            results["coverage"] = previous.get("coverage", [])
+    if args.only:
+        results["sections_rerun"] = sorted(sections)
+        results["other_sections_from"] = previous.get("commit", "?")
     write(results)
     print(f"wrote {RESULTS / 'fit.md'}")
     return 0

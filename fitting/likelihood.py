@@ -1,15 +1,30 @@
 """Likelihoods of a measurement given a forward-model render.
 
 RAW measurements (Gaussian, Poisson-Gaussian variance). With data d_i, its
-noise variance v_i (``Measurement.variance``), the render m_i and its Monte
-Carlo variance u_i, and the unknown exposure scale s (laser power times
-exposure: never known well enough to fix),
+noise variance v_i (``Measurement.variance``), the render m_i and the
+unknown exposure scale s (laser power times exposure: never known well
+enough to fix),
 
-    log L(s) = -1/2 sum_i [ (d_i - s m_i)^2 / (v_i + s^2 u_i) + log(2 pi (v_i + s^2 u_i)) ].
+    log L(s) = -1/2 sum_i [ (d_i - s m_i)^2 / v_i + log(2 pi v_i) ].
 
-s is profiled out: the weighted least-squares ``s = sum(d m / V) / sum(m^2 / V)``
-with ``V = v + s^2 u``, iterated to a fixed point (three steps suffice: the
-render's variance is a small part of V). Invalid (saturated) pixels are not
+The render is itself a Monte Carlo estimate, with an unbiased estimate u_i
+of its variance (``SlabRender.stderr``^2). Its noise adds s^2 u_i to every
+expected squared residual, and that depends on the parameters: a likelihood
+that ignores it, or one that puts u_i into the variance (v_i + s^2 u_i, with
+its log-determinant), prefers the parameters whose renders are less noisy
+(wax hg:0.9 at 640k photons: g fitted 0.881 and 0.885, against 0.900 at 8M).
+So the render's expected contribution is subtracted, which makes the
+statistic unbiased for the noise-free render's:
+
+    chi2(s) = sum_i [ (d_i - s m_i)^2 - s^2 u_i ] / W_i,
+    log L(s) = -1/2 [ chi2(s) + sum_i log(2 pi W_i) ],
+
+with weights W_i = v_i + r_i, where r_i is a *fixed* reference render
+variance (``weight_variance``: the same for every parameter value, so the
+log-determinant does not steer the fit; it keeps the weights near-optimal
+when the render's noise dominates), or 0. s is profiled out exactly:
+``s = sum(d m / W) / sum((m^2 - u) / W)`` (the errors-in-variables
+correction of the least-squares scale). Invalid (saturated) pixels are not
 used.
 
 Posterised measurements (only band boundaries are data). Pixel i lies in
@@ -50,7 +65,8 @@ class LikelihoodResult:
     scale : float
         The profiled exposure scale (RAW) or exp(offset) (posterised).
     chi2 : float
-        Sum of squared normalised residuals (RAW); -2 log L (posterised).
+        Sum of squared normalised residuals, less the render's expected share
+        (RAW; about the pixel count at the truth); -2 log L (posterised).
     n_pixels : int
         Pixels used.
     nuisance : tuple of float
@@ -68,26 +84,39 @@ _IMPOSSIBLE = -1e300
 
 
 def raw_log_likelihood(data, data_variance, valid, model, model_variance=None,
-                       iterations: int = 3) -> LikelihoodResult:
-    """Gaussian log-likelihood with the exposure scale profiled out (module docstring)."""
+                       weight_variance=None) -> LikelihoodResult:
+    """Gaussian log-likelihood with the exposure scale profiled out (module docstring).
+
+    Parameters
+    ----------
+    data, data_variance, valid : ndarray
+        The measurement: d, v and the pixels that may be used.
+    model : ndarray
+        The render m (any scale).
+    model_variance : ndarray, optional
+        An unbiased estimate u of the render's Monte Carlo variance; its
+        expected contribution to the residuals is subtracted.
+    weight_variance : ndarray, optional
+        A parameter-independent variance r added to v in the weights (data units).
+    """
     d = np.asarray(data, dtype=np.float64)
     v = np.asarray(data_variance, dtype=np.float64)
     m = np.asarray(model, dtype=np.float64)
     u = np.zeros_like(m) if model_variance is None else np.asarray(model_variance, dtype=np.float64)
-    use = np.asarray(valid, bool) & np.isfinite(d) & np.isfinite(m) & (v > 0)
-    d, v, m, u = d[use], v[use], m[use], u[use]
+    r = np.zeros_like(m) if weight_variance is None else np.asarray(weight_variance, dtype=np.float64)
+    use = np.asarray(valid, bool) & np.isfinite(d) & np.isfinite(m) & np.isfinite(u) & (v > 0)
+    d, v, m, u, r = d[use], v[use], m[use], u[use], np.maximum(r[use], 0.0)
     n = int(use.sum())
     if n == 0 or not np.any(m > 0):
         return LikelihoodResult(_IMPOSSIBLE, 0.0, math.inf, n, (0.0,))
-    big_v = v
-    s = 0.0
-    for _ in range(max(int(iterations), 1)):
-        s = float(np.sum(d * m / big_v) / max(np.sum(m * m / big_v), 1e-300))
-        s = max(s, 0.0)
-        big_v = v + s * s * u
-    resid2 = (d - s * m) ** 2 / big_v
-    chi2 = float(np.sum(resid2))
-    log_l = -0.5 * (chi2 + float(np.sum(np.log(2.0 * math.pi * big_v))))
+    w = v + r
+    signal = float(np.sum(m * m / w))
+    noise = float(np.sum(u / w))
+    # the corrected denominator; a render so noisy that it is not positive gets the plain one
+    denominator = signal - noise if signal - noise > 0.1 * signal else signal
+    s = max(float(np.sum(d * m / w)) / max(denominator, 1e-300), 0.0)
+    chi2 = float(np.sum(((d - s * m) ** 2 - s * s * u) / w))
+    log_l = -0.5 * (chi2 + float(np.sum(np.log(2.0 * math.pi * w))))
     if not math.isfinite(log_l):
         log_l = _IMPOSSIBLE
     return LikelihoodResult(log_l, s, chi2, n, (s,))

@@ -30,6 +30,7 @@ from typing import Callable
 
 import nlopt
 import numpy as np
+from scipy import ndimage
 
 from acquisition.measurement import Measurement
 from renderer.phase.families import Family
@@ -155,6 +156,17 @@ class ForwardModel:
         # a measured entry point moves within its uncertainty (fitting.entry_point); a given one does not
         reg = measurement.registration
         self.entry_sigma_px = float(reg.entry_uncertainty_px) if reg.source == "image" else 0.0
+        self._weights = None
+
+    def reset_weights(self) -> None:
+        """Forget the reference render variance of the weights (at the start of a search stage).
+
+        The next weighted :meth:`score` takes its render's variance (scaled to the data,
+        smoothed over 1 px) as the reference; later ones scale it by the photon ratio. The
+        reference is the same for every parameter value, so it sets the weights of the
+        likelihood (``fitting.likelihood``) without steering the fit.
+        """
+        self._weights = None
 
     def medium(self, values) -> Medium:
         fitted = self.family.medium(values)
@@ -166,23 +178,41 @@ class ForwardModel:
         m = self.measurement
         if m.kind != "raw":
             return 0.0
-        glow = m.valid & (render.radiance > 0.05 * float(np.max(render.radiance)))
+        image, variance = m.cells_from_render(render.radiance, render.stderr**2, render.batch_radiance)
+        glow = m.valid & (image > 0.05 * float(np.max(image)))
         if not glow.any():
             return 0.0
-        return float(np.median(scale * scale * render.stderr[glow] ** 2 / np.maximum(m.variance[glow], 1e-300)))
+        return float(np.median(scale * scale * variance[glow] / np.maximum(m.variance[glow], 1e-300)))
 
-    def score(self, values, photons: int, seed: int) -> tuple[LikelihoodResult, object]:
+    def score(self, values, photons: int, seed: int, weighted: bool = True) -> tuple[LikelihoodResult, object]:
+        """Render at natural parameter ``values`` and score it: (likelihood, the render).
+
+        The render is on the grid of ``Measurement.to_scene_kwargs`` (photosites for RAW) and
+        sampled as the measurement's pixels were (``Measurement.cells_from_render``). RAW:
+        ``weighted`` adds the reference render variance to the weights (:meth:`reset_weights`);
+        without it the weights are the data's variance alone, the same for every family (model
+        selection compares those).
+        """
         render = render_slab(self.scene, self.medium(values), TracerSettings(
-            photons=photons, seed=seed, batches=8, **FIT_TRACER_OVERRIDES))
+            photons=photons, seed=seed, batches=8, keep_batches=True, **FIT_TRACER_OVERRIDES))
         self.renders += 1
         m = self.measurement
+        image, variance = m.cells_from_render(render.radiance, render.stderr**2, render.batch_radiance)
         if m.kind == "raw":
+            extra = None
+            if weighted:
+                if self._weights is None:
+                    base = raw_log_likelihood(m.signal, m.variance, m.valid, image, variance)
+                    self._weights = (ndimage.gaussian_filter(base.scale**2 * variance, 1.0), photons)
+                reference, reference_photons = self._weights
+                extra = reference * (reference_photons / photons)
+
             def likelihood(model, model_variance):
-                return raw_log_likelihood(m.signal, m.variance, m.valid, model, model_variance)
+                return raw_log_likelihood(m.signal, m.variance, m.valid, model, model_variance, extra)
         else:
             def likelihood(model, model_variance):
                 return posterised_log_likelihood(m.band, m.valid, model, model_variance)
-        like, _ = profile_entry_shift(likelihood, render.radiance, render.stderr**2, self.entry_sigma_px)
+        like, _ = profile_entry_shift(likelihood, image, variance, self.entry_sigma_px)
         return like, render
 
 
@@ -202,6 +232,8 @@ def fit_family(measurement: Measurement, family: Family, settings: FitSettings |
     status = {}
 
     def objective_for(stage: str, photons: int):
+        model.reset_weights()
+
         def objective(unit, grad):
             values = family.from_unit(unit)
             if not family.feasible(values):
@@ -255,12 +287,12 @@ def fit_family(measurement: Measurement, family: Family, settings: FitSettings |
     # verification with a fresh render, with photons enough that the render's own variance is a
     # small part of the data's (else families are ranked by how noisy their renders are)
     photons = 16 * settings.photons
-    like, render = model.score(values, photons, settings.seed + 1000)
+    like, render = model.score(values, photons, settings.seed + 1000, weighted=False)
     for extra in range(VERIFY_MAX_DOUBLINGS):
         if model.render_noise_share(render, like.scale) <= VERIFY_NOISE_SHARE:
             break
         photons *= 4
-        like, render = model.score(values, photons, settings.seed + 1001 + extra)
+        like, render = model.score(values, photons, settings.seed + 1001 + extra, weighted=False)
     status["verification_photons"] = int(photons)
     phase = family.phase(values)
     d = describe(phase)

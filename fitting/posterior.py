@@ -4,14 +4,23 @@ A posterior needs thousands of likelihood evaluations and a render takes
 seconds, so the sampler does not render. Instead (an emulator of the
 family's log-likelihood around the optimum):
 
+0. **realisations**: the fit's optimum was found with fewer photons, and
+   one render's optimum is off the noise-free one by more than the data's
+   own precision when the data are very informative (soap hg:0.5, 160k
+   photons: 0.0036 in g against 0.0006; the log-likelihood is only
+   piecewise smooth in the parameters, as roulette and Fresnel decisions
+   flip). So the optimum is found again by a short local BOBYQA run
+   (``REFINE_EVALUATIONS`` + 4-5 d renders) in each of ``MC_REALISATIONS``
+   independent render realisations (seeds); realisation 0 is the design's;
 1. **design**: around the best fit (unit-box coordinates of
    ``fitting.optimise``), the log-likelihood is rendered at the optimum,
    at +-delta along every axis, and at ``8 d + 4`` Latin-hypercube points of
    the box optimum +- scale; the scale per axis is set from the axis
    curvature so the box reaches ~``BOX_LOG_L_DROP`` below the maximum (wide
-   enough to hold the 95 % region many times over), within [0.002, 0.5].
-   Every design render uses the same photons and seed (common random
-   numbers), so the sampled surface is smooth;
+   enough to hold the 95 % region many times over), and at least 3x the
+   scatter of the realisations' optima, within [0.002, 0.5].
+   Every design render uses the same photons (``DESIGN_PHOTONS_FACTOR`` x
+   the fit's) and seed (common random numbers), so the sampled surface is smooth;
 2. **surrogate**: a thin-plate-spline RBF with a quadratic polynomial
    (``scipy.interpolate.RBFInterpolator``, light smoothing) through the
    design values; outside the design box the log-posterior is -inf, and if
@@ -22,17 +31,15 @@ family's log-likelihood around the optimum):
    longer than 50 integrated autocorrelation times and tau changed by less
    than 5 % (or ``max_steps``); tau, the acceptance fraction and the
    effective sample size are reported;
-4. **forward-model error**: the surrogate holds one realisation of the
-   render noise, whose optimum is off the noise-free one by more than the
-   data's own precision when the data are very informative. A second
-   realisation is rendered along the axes through the optimum, in
-   ``MC_SEEDS + 1`` independent realisations (seeds); the standard deviation
-   of their parabola vertices is the Monte Carlo error of the optimum per
-   axis, and every sample is convolved with it (Gaussian, in unit-box
-   coordinates). Without this step the intervals would be false precision;
+4. **forward-model error**: the chain is moved to the mean of the
+   realisations' optima, the better estimate of the noise-free optimum, and
+   every sample is convolved with the error of that mean: a multivariate
+   Student t with the sample covariance / K and K - 1 degrees of freedom
+   (the covariance is itself estimated from K). Without this step the
+   intervals would be false precision;
 5. **derived quantities**: C-bar, D_C and C-bar^2 of every (thinned) sample;
    68 % and 95 % central intervals of parameters and functionals;
-6. **verification**: a fresh render (new seed, 4x photons) at the posterior
+6. **verification**: a fresh render (new seed, 4x the design's photons) at the posterior
    median, whose log-likelihood is reported beside the surrogate's.
 
 The prior is uniform in the unit-box coordinates (uniform in g and w, log-
@@ -50,6 +57,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Callable
 
 import emcee
+import nlopt
 import numpy as np
 from scipy.interpolate import RBFInterpolator
 from scipy.stats import qmc
@@ -63,8 +71,69 @@ __all__ = ["Posterior", "sample_posterior", "BOX_LOG_L_DROP"]
 #: The design box reaches about this far below the maximum log-likelihood along each axis.
 BOX_LOG_L_DROP = 30.0
 
-#: Extra noise realisations (seeds) for the forward-model error of the optimum.
-MC_SEEDS = 3
+#: Independent noise realisations (seeds) of the renders for the forward-model error of the optimum.
+MC_REALISATIONS = 5
+
+#: Photons of a posterior design render, in units of ``FitSettings.photons``.
+DESIGN_PHOTONS_FACTOR = 16
+
+
+#: Renders of a local run for one realisation's optimum (plus 5 per dimension for the
+#: first, from the fit's optimum; 4 for the others, from the first's).
+REFINE_EVALUATIONS = 8
+
+
+def _refine_optimum(log_l, x0, evaluations: int, step: float) -> np.ndarray:
+    """Local BOBYQA maximisation of ``log_l`` from ``x0`` in the unit box (initial ``step``)."""
+    dim = len(x0)
+    best = {"f": -math.inf, "x": np.array(x0, dtype=float)}
+
+    def objective(x, grad):
+        f = log_l(np.asarray(x))
+        if f > best["f"]:
+            best["f"], best["x"] = f, np.array(x, dtype=float)
+        return -f
+
+    opt = nlopt.opt(nlopt.LN_BOBYQA, dim)
+    opt.set_lower_bounds(np.full(dim, 1e-6))
+    opt.set_upper_bounds(np.full(dim, 1 - 1e-6))
+    opt.set_min_objective(objective)
+    opt.set_maxeval(int(evaluations))
+    opt.set_xtol_rel(1e-4)
+    opt.set_initial_step(np.full(dim, step))
+    try:
+        opt.optimize(np.clip(x0, 1e-6, 1 - 1e-6))
+    except (nlopt.RoundoffLimited, RuntimeError):
+        pass  # the best point seen is kept
+    return best["x"]
+
+
+def _forward_model_error(optima) -> tuple[np.ndarray, np.ndarray]:
+    """(shift, covariance) of the optimum over independent render realisations.
+
+    ``optima`` holds the optimum of each realisation (rows, relative to the
+    design centre); row 0 is the one the chain was sampled on. The mean over
+    the realisations is the better estimate of the noise-free optimum: the
+    shift is it minus row 0. The sample covariance (ddof 1) is the
+    forward-model error of one realisation's optimum.
+    """
+    optima = np.atleast_2d(optima)
+    cov = np.atleast_2d(np.cov(optima, rowvar=False, ddof=1))
+    return optima.mean(axis=0) - optima[0], cov
+
+
+def _student_t_draws(rng, cov, dof: int, n: int) -> np.ndarray:
+    """``n`` draws of a multivariate Student t with scale matrix ``cov`` and ``dof`` degrees of freedom.
+
+    The error of a mean of ``dof + 1`` realisations whose covariance is itself
+    estimated from them (the t, not the normal, keeps the interval honest when
+    the covariance estimate is low by chance).
+    """
+    d = cov.shape[0]
+    vals, vecs = np.linalg.eigh(0.5 * (cov + cov.T))
+    root = vecs * np.sqrt(np.maximum(vals, 0.0))
+    z = rng.normal(size=(n, d)) @ root.T
+    return z / np.sqrt(rng.chisquare(dof, size=(n, 1)) / dof)
 
 
 @dataclass
@@ -90,6 +159,10 @@ class Posterior:
     surrogate_log_likelihood, verified_log_likelihood : float
         At the posterior median: surrogate and a fresh render.
     seconds : float
+    notes : list of str
+    forward_model_sigma : dict
+        By parameter: the standard deviation (unit box) of one render
+        realisation's optimum (step 4).
     """
 
     family: str
@@ -106,6 +179,7 @@ class Posterior:
     verified_log_likelihood: float
     seconds: float
     notes: list = field(default_factory=list)
+    forward_model_sigma: dict = field(default_factory=dict)
 
     def to_json(self) -> str:
         return json.dumps(asdict(self))
@@ -122,7 +196,7 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
     settings = settings or FitSettings()
     started = time.perf_counter()
     model = ForwardModel(measurement, family)
-    photons = 4 * settings.photons
+    photons = DESIGN_PHOTONS_FACTOR * settings.photons
     dim = family.dimension
     x0 = family.to_unit([fit.parameters[n] for n in family.names])
     notes = []
@@ -135,6 +209,20 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
         if progress is not None:
             progress({"stage": "design", "nfev": model.renders})
         return like.log_likelihood
+
+    # 0. the optimum in MC_REALISATIONS independent render realisations (realisation 0 is the
+    # design's): local runs from the fit's optimum, which was found with fewer photons
+    seeds = [settings.seed + 7919 * k for k in range(MC_REALISATIONS)]
+    optima = [_refine_optimum(log_l, x0, REFINE_EVALUATIONS + 5 * dim, 0.02)]
+    for k, seed_k in enumerate(seeds[1:], start=1):
+        if progress is not None:
+            progress({"stage": "realisations", "realisation": k, "of": MC_REALISATIONS})
+        optima.append(_refine_optimum(lambda x, s=seed_k: log_l(x, s), optima[0],
+                                      REFINE_EVALUATIONS + 4 * dim, 0.01))
+    optima = np.array(optima)
+    shift, mc_cov = _forward_model_error(optima)
+    mc_sigma = np.sqrt(np.diag(mc_cov))
+    x0 = optima[0]
 
     # 1. axis curvature -> box scale
     f0 = log_l(x0)
@@ -149,7 +237,8 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
         design_x += [lo, hi]
         design_y += [fl, fh]
         curvature = max(-(fl + fh - 2.0 * f0) / delta**2, 1e-6)
-        scale[i] = float(np.clip(math.sqrt(2.0 * BOX_LOG_L_DROP / curvature), 0.002, 0.5))
+        # the box holds the realisations' optima too
+        scale[i] = float(np.clip(max(math.sqrt(2.0 * BOX_LOG_L_DROP / curvature), 3.0 * mc_sigma[i]), 0.002, 0.5))
 
     rng = np.random.default_rng(seed)
     for attempt in range(3):
@@ -202,26 +291,14 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
         scale = np.where(grow, np.minimum(2.0 * scale, 0.5), scale)
         notes.append(f"design box enlarged along {[family.names[i] for i in np.where(grow)[0]]}")
 
-    # forward-model (Monte Carlo) error of the optimum: the parabola vertex along each
-    # axis in MC_SEEDS + 1 independent noise realisations; their spread is the error
-    def vertex(fm, f0_, fp, h):
-        curv = fp + fm - 2.0 * f0_
-        return 0.0 if curv >= 0 else 0.5 * h * (fm - fp) / curv
-
-    vertices = np.zeros((MC_SEEDS + 1, dim))
-    for k in range(MC_SEEDS + 1):
-        seed_k = settings.seed + 7919 * k
-        centre = f0 if k == 0 else log_l(x0, seed_k)  # seed 0 is the main one: rendered above
-        for i in range(dim):
-            h = 0.5 * scale[i]
-            step = np.zeros(dim)
-            step[i] = h
-            lo, hi = np.clip(x0 - step, 1e-6, 1 - 1e-6), np.clip(x0 + step, 1e-6, 1 - 1e-6)
-            vertices[k, i] = vertex(log_l(lo, seed_k), centre, log_l(hi, seed_k), h)
-    mc_sigma = vertices.std(axis=0, ddof=1)
-    chain = np.clip(chain + rng.normal(size=chain.shape) * mc_sigma, 1e-9, 1 - 1e-9)
-    notes.append("forward-model error (unit box) per axis: "
-                 + ", ".join(f"{n} {v:.2g}" for n, v in zip(family.names, mc_sigma)))
+    # 4. the chain moves to the realisations' mean optimum and is widened by that mean's error
+    chain = chain + shift + _student_t_draws(rng, mc_cov / MC_REALISATIONS, MC_REALISATIONS - 1, len(chain))
+    chain = np.clip(chain, 1e-9, 1 - 1e-9)
+    forward_model_sigma = {n: float(v) for n, v in zip(family.names, mc_sigma)}
+    notes.append(f"forward-model error of one render's optimum (unit box), from {MC_REALISATIONS} realisations: "
+                 + ", ".join(f"{n} {v:.2g}" for n, v in zip(family.names, mc_sigma))
+                 + f"; the chain is centred on their mean (shift {', '.join(f'{v:+.2g}' for v in shift)}) "
+                 f"and widened by its error (Student t, {MC_REALISATIONS - 1} degrees of freedom)")
 
     values = np.array([family.from_unit(x) for x in chain])
     derived = {name: values[:, i] for i, name in enumerate(family.names)}
@@ -235,7 +312,7 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
         return [float(lo), float(hi)]
 
     median_x = np.median(chain, axis=0)
-    like, _ = model.score(family.from_unit(median_x), 4 * photons, settings.seed + 2000)
+    like, _ = model.score(family.from_unit(median_x), 4 * photons, settings.seed + 2000, weighted=False)
     tau = sampler.get_autocorr_time(tol=0)
     n_keep = min(len(chain), 2000)
     pick = rng.choice(len(chain), size=n_keep, replace=False) if len(chain) > n_keep else slice(None)
@@ -251,4 +328,4 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
         converged=bool(converged), design_renders=model.renders,
         surrogate_log_likelihood=float(log_prob(median_x) + best),
         verified_log_likelihood=float(like.log_likelihood),
-        seconds=time.perf_counter() - started, notes=notes)
+        seconds=time.perf_counter() - started, notes=notes, forward_model_sigma=forward_model_sigma)

@@ -100,6 +100,10 @@ class TracerSettings:
         for laterally infinite tallies such as adding-doubling checks).
     image : bool
         Compute the camera image; False computes only the energy tallies.
+    keep_batches : bool
+        Keep the per-batch image estimates (``SlabRender.batch_radiance``), for
+        the standard error of any linear function of the pixels (correlated
+        pixels: one photon lights several).
     exit_cone_deg : float or None
         Half-angle of the exit-tally cone of the second estimator; None skips it.
     roulette_weight : float
@@ -158,6 +162,7 @@ class TracerSettings:
     batches: int = 16
     cutoff_tolerance: float = 1e-4
     image: bool = True
+    keep_batches: bool = False
     exit_cone_deg: float | None = None
     roulette_weight: float = 1e-3
     roulette_survival: float = 0.1
@@ -228,6 +233,8 @@ class SlabRender:
         ``"llvm"``, ``"cuda"`` or ``"numpy"``.
     scene, medium, settings : dict
         The inputs, as dictionaries.
+    batch_radiance : ndarray or None, shape (batches, rows, cols)
+        The per-batch estimates of ``radiance`` (``TracerSettings.keep_batches``).
     """
 
     radiance: np.ndarray | None
@@ -252,7 +259,9 @@ class SlabRender:
     medium: dict = field(default_factory=dict)
     settings: dict = field(default_factory=dict)
 
-    _ARRAYS = ("radiance", "stderr", "exit_radiance", "exit_stderr")
+    batch_radiance: np.ndarray | None = None
+
+    _ARRAYS = ("radiance", "stderr", "exit_radiance", "exit_stderr", "batch_radiance")
 
     @property
     def energy_total(self) -> float:
@@ -853,18 +862,20 @@ def _batch_mean_and_error(flat: np.ndarray, photons: int, batches: int, shape, c
     estimates = per_batch / counts[:, None, None]
     mean = per_batch.sum(axis=0) / photons
     stderr = estimates.std(axis=0, ddof=1) / math.sqrt(batches)
-    return mean, stderr
+    return mean, stderr, estimates
 
 
 def _assemble(images, totals, counts, photons, batches, scene, medium, settings, plan, skipped,
               backend, seconds) -> SlabRender:
     shape = scene.image_shape
-    radiance = stderr = exit_radiance = exit_stderr = None
+    radiance = stderr = exit_radiance = exit_stderr = batch_radiance = None
     if settings.image:
-        radiance, stderr = _batch_mean_and_error(images["nee"], photons, batches, shape, counts)
+        radiance, stderr, estimates = _batch_mean_and_error(images["nee"], photons, batches, shape, counts)
+        if settings.keep_batches:
+            batch_radiance = estimates
         if plan.exit_tally:
-            exit_radiance, exit_stderr = _batch_mean_and_error(images["exit"], photons, batches, shape,
-                                                              counts)
+            exit_radiance, exit_stderr, _ = _batch_mean_and_error(images["exit"], photons, batches, shape,
+                                                                 counts)
     events, refl, trans, absorbed, lost, roulette, culled, refl2, trans2 = totals
 
     def stderr_of(total, total_sq):
@@ -903,4 +914,5 @@ def _assemble(images, totals, counts, photons, batches, scene, medium, settings,
         scene=scene.to_dict(),
         medium=medium.to_dict(),
         settings=settings_dict,
+        batch_radiance=batch_radiance,
     )

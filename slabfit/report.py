@@ -84,10 +84,12 @@ def _fit_figures(measurement, contour_report, best_phase: str, photons: int):
     scene = SlabScene(**measurement.to_scene_kwargs())
     sigma_s, sigma_a = measurement.sidecar.medium_coefficients
     render = render_slab(scene, Medium(sigma_s, sigma_a, parse_phase(best_phase)),
-                         TracerSettings(photons=photons, seed=99))
+                         TracerSettings(photons=photons, seed=99, keep_batches=True))
+    image, image_variance = measurement.cells_from_render(render.radiance, render.stderr**2,
+                                                          render.batch_radiance)
     like = raw_log_likelihood(measurement.signal, measurement.variance, measurement.valid,
-                              render.radiance, render.stderr**2)
-    model = like.scale * render.radiance
+                              image, image_variance)
+    model = like.scale * image
     edges = np.array(contour_report.levels)
     fitted = extract_contours(model, edges, measurement.registration, measurement.pixel_pitch_mm,
                               smoothing_px=1.5)
@@ -102,7 +104,7 @@ def _fit_figures(measurement, contour_report, best_phase: str, photons: int):
     ax.set_xticks([])
     ax.set_yticks([])
     overlay = _png(fig)
-    residual = (measurement.signal - model) / np.sqrt(measurement.variance + like.scale**2 * render.stderr**2)
+    residual = (measurement.signal - model) / np.sqrt(measurement.variance + like.scale**2 * image_variance)
     residual = np.where(measurement.valid, residual, np.nan)
     fig, ax = plt.subplots(figsize=(5.6, 5.0))
     im = ax.imshow(residual, cmap="coolwarm", vmin=-5, vmax=5)

@@ -51,3 +51,53 @@ def test_posterised_offsets_are_recovered_and_the_true_model_wins():
     assert true.nuisance[0] == pytest.approx(offset + math.log(37.0), abs=0.05)
     wrong = posterised_log_likelihood(band, valid, _glow(width=11.0))
     assert true.log_likelihood > wrong.log_likelihood + 50
+
+
+def _noisy_renders(width, n_renders, rng, photons=20.0):
+    """Monte Carlo-like renders of the glow: Poisson-like noise whose variance follows the glow's shape."""
+    mean = _glow(width=width)
+    u = mean / photons  # the variance of a photon-count estimate of ``mean``
+    return mean, u, [mean + rng.normal(size=mean.shape) * np.sqrt(u) for _ in range(n_renders)]
+
+
+def test_raw_likelihood_with_render_noise_peaks_at_the_truth_on_average(rng):
+    # data far more precise than the renders (as with a real camera and a few 100k photons);
+    # averaged over render realisations, the log-likelihood must peak at the true width. The
+    # alternative that puts the render's variance into the likelihood's variance (with its log
+    # determinant) is checked to be biased here, so the test can tell the two apart
+    truth = 9.0
+    data = 100.0 * _glow(width=truth)
+    var = np.full(data.shape, 1e-4)
+    valid = np.ones(data.shape, bool)
+    widths = np.linspace(8.0, 10.0, 9)
+    debiased, in_variance = np.zeros(len(widths)), np.zeros(len(widths))
+    for i, w in enumerate(widths):
+        mean, u, renders = _noisy_renders(w, 40, rng)
+        reference = (100.0**2) * _glow(width=truth) / 20.0  # fixed weights: the same for every width
+        for m in renders:
+            debiased[i] += raw_log_likelihood(data, var, valid, m, u, reference).log_likelihood
+            s = float(np.sum(data * m) / np.sum(m * m))
+            big_v = var + s * s * u
+            in_variance[i] -= 0.5 * float(np.sum((data - s * m) ** 2 / big_v + np.log(2 * np.pi * big_v)))
+
+    def vertex(y):
+        c = np.polyfit(widths - truth, y, 2)
+        return truth - c[1] / (2 * c[0])
+
+    # measured: debiased 8.99, in the variance 8.14 (renders of 20 photons' precision; 40 of them
+    # leave a vertex scatter of ~0.02)
+    assert abs(vertex(debiased) - truth) < 0.1
+    assert vertex(in_variance) < truth - 0.4
+
+
+def test_raw_likelihood_chi2_per_pixel_is_one_at_the_truth_despite_render_noise(rng):
+    truth = _glow(width=9.0)
+    var = 5.0 + 2.0 * 100 * truth
+    data = 100 * truth + rng.normal(size=truth.shape) * np.sqrt(var)
+    _, u, renders = _noisy_renders(9.0, 1, rng, photons=50.0)
+    result = raw_log_likelihood(data, var, np.ones(truth.shape, bool), renders[0], u)
+    # without the correction chi2/pixel is 1 + s^2 u / v, here about 1.3
+    assert result.chi2 / result.n_pixels == pytest.approx(1.0, abs=0.06)
+    # the scale's error from the render's noise, to first order: s sqrt(sum m^2 u / v^2) / sum(m^2 / v)
+    scale_stderr = 100.0 * math.sqrt(np.sum(truth**2 * u / var**2)) / np.sum(truth**2 / var)
+    assert abs(result.scale - 100.0) < 4.0 * scale_stderr

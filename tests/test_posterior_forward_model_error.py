@@ -1,0 +1,67 @@
+"""The posterior's forward-model error (``fitting.posterior`` step 4): its pieces, and the real scatter."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from acquisition.load import load_measurement
+from fitting.optimise import FitSettings, ForwardModel, fit_family
+from fitting.posterior import DESIGN_PHOTONS_FACTOR, _forward_model_error, _student_t_draws, sample_posterior
+from renderer.phase.families import family
+from tests.chi2 import chi2_pvalue
+
+SAMPLES = Path(__file__).resolve().parents[1] / "samples"
+
+
+def test_student_t_draws_follow_scipys_t_in_one_dimension():
+    rng = np.random.default_rng(5)
+    draws = _student_t_draws(rng, np.array([[4.0]]), 5, 40_000)[:, 0]
+    edges = stats.t.ppf(np.linspace(0, 1, 21), df=5, scale=2.0)
+    counts = np.histogram(draws, bins=edges)[0]
+    assert chi2_pvalue(counts, np.full(20, 1 / 20)) > 1e-3
+
+
+def test_student_t_draws_have_the_scale_matrix_times_dof_over_dof_minus_two():
+    rng = np.random.default_rng(6)
+    cov = np.array([[1.0, 0.6], [0.6, 2.0]])
+    draws = _student_t_draws(rng, cov, 8, 200_000)
+    # a multivariate t's covariance is the scale matrix x dof / (dof - 2); 200k draws: ~1 % error
+    np.testing.assert_allclose(np.cov(draws, rowvar=False), cov * 8 / 6, rtol=0.05, atol=0.02)
+
+
+def test_forward_model_error_is_the_mean_and_scatter_of_the_realisations():
+    optima = np.array([[0.0, 0.0], [0.02, -0.01], [0.04, 0.01], [0.02, 0.0]])
+    shift, cov = _forward_model_error(optima)
+    np.testing.assert_allclose(shift, [0.02, 0.0])
+    np.testing.assert_allclose(cov, np.cov(optima, rowvar=False))
+
+
+@pytest.mark.slow
+def test_posterior_forward_model_error_matches_the_scatter_of_independent_renders():
+    # one render's optimum moves with its noise realisation; the posterior's estimate of that
+    # scatter (local runs in 5 realisations) is checked against a second estimator: the vertex of a
+    # least-squares parabola through a 13-point profile (+-0.03 in g), in 8 further seeds
+    measurement = load_measurement(SAMPLES / "soap_hg.dng")
+    settings = FitSettings(photons=2_000, global_evaluations=6, local_evaluations=6)
+    fit = fit_family(measurement, family("hg"), settings)
+    post = sample_posterior(measurement, family("hg"), fit, settings, max_steps=2_000)
+    model = ForwardModel(measurement, family("hg"))
+    g0 = post.median["g"]
+    grid = g0 + np.linspace(-0.03, 0.03, 13)
+    vertices = []
+    for k in range(8):
+        ll = [model.score([g], DESIGN_PHOTONS_FACTOR * settings.photons, 500 + k)[0].log_likelihood for g in grid]
+        c = np.polyfit(grid - g0, ll, 2)
+        vertices.append(g0 - c[1] / (2 * c[0]))
+    empirical = float(np.std(vertices, ddof=1))
+    estimated = post.forward_model_sigma["g"] * 0.98  # unit box -> g (g in [0, 0.98])
+    # two standard deviations from 5 and 8 draws: their ratio is within [0.3, 3.3] ~98 % of the
+    # time (F distribution, 4 and 7 degrees of freedom); measured 0.0094 against 0.0092-0.018
+    # (the profile's vertex adds its own noise)
+    assert 0.3 < estimated / empirical < 3.3, (estimated, empirical)
+    lo, hi = post.interval95["g"]
+    assert lo <= 0.5 <= hi  # the sample's truth
