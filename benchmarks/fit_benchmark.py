@@ -113,7 +113,8 @@ def all_families(folder: Path, photons: int = 30_000, evaluations: int = 40) -> 
             "photons": photons, "evaluations": evaluations}
 
 
-def coverage(folder: Path, cases: int, photons: int = 10_000, evaluations: int = 20) -> list[dict]:
+def coverage(folder: Path, cases: int, photons: int = FitSettings.photons,
+             evaluations: int = FitSettings.global_evaluations) -> list[dict]:
     from fitting.posterior import sample_posterior
 
     rows = []
@@ -130,7 +131,8 @@ def coverage(folder: Path, cases: int, photons: int = 10_000, evaluations: int =
         seconds = time.perf_counter() - started
         t = parse_phase(spec)
         row = {"medium": medium, "truth": spec, "family": fam.name, "seconds": seconds, "converged": post.converged,
-               "load": _load()}
+               "load": _load(), "photons": photons, "evaluations": evaluations,
+               "forward_model_sigma": post.forward_model_sigma}
         for key, value in (("mean_cosine", t.mean_cosine), ("D_C", t.D_C)):
             lo, hi = post.interval95[key]
             row[f"{key}_interval95"] = [lo, hi]
@@ -179,7 +181,8 @@ def write(results: dict) -> None:
         lines += ["", "## Posterior coverage", "",
                   f"{len(cov)} cases: the 95 % interval covers the true C-bar in {c_ok} ({c_ok / len(cov):.0%}) "
                   f"and the true D_C in {d_ok} ({d_ok / len(cov):.0%}) (goal >= 90 %); posterior seconds median "
-                  f"{_median(cov, 'seconds'):.0f} (goal under 300).", "",
+                  f"{_median(cov, 'seconds'):.0f} (goal under 300); fits at {cov[0].get('photons', 10_000):,} photons "
+                  f"and {cov[0].get('evaluations', 20)} evaluations per stage, the posterior's renders at 16x.", "",
                   "| truth | medium | C-bar 95 % | covered | D_C 95 % | covered | s |", "|---|---|---|---|---|---|---:|"]
         for r in cov:
             lines.append(f"| `{r['truth']}` | {r['medium']} | [{r['mean_cosine_interval95'][0]:.4f}, "

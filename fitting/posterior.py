@@ -11,7 +11,10 @@ family's log-likelihood around the optimum):
    piecewise smooth in the parameters, as roulette and Fresnel decisions
    flip). So the optimum is found again by a short local BOBYQA run
    (``REFINE_EVALUATIONS`` + 4-5 d renders) in each of ``MC_REALISATIONS``
-   independent render realisations (seeds); realisation 0 is the design's;
+   independent render realisations (seeds); realisation 0 is the design's,
+   the others start at random points about its optimum
+   (``REALISATION_START_SPREAD``: a run stops near where it starts, and a
+   common start would shrink the scatter);
 1. **design**: around the best fit (unit-box coordinates of
    ``fitting.optimise``), the log-likelihood is rendered at the optimum,
    at +-delta along every axis, and at ``8 d + 4`` Latin-hypercube points of
@@ -73,6 +76,10 @@ BOX_LOG_L_DROP = 30.0
 
 #: Independent noise realisations (seeds) of the renders for the forward-model error of the optimum.
 MC_REALISATIONS = 5
+
+#: Standard deviation (unit box) of the random start of each further realisation's local run
+#: about the first optimum, and the run's initial step.
+REALISATION_START_SPREAD = 0.02
 
 #: Photons of a posterior design render, in units of ``FitSettings.photons``.
 DESIGN_PHOTONS_FACTOR = 16
@@ -214,11 +221,15 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
     # design's): local runs from the fit's optimum, which was found with fewer photons
     seeds = [settings.seed + 7919 * k for k in range(MC_REALISATIONS)]
     optima = [_refine_optimum(log_l, x0, REFINE_EVALUATIONS + 5 * dim, 0.02)]
+    rng = np.random.default_rng(seed)
     for k, seed_k in enumerate(seeds[1:], start=1):
         if progress is not None:
             progress({"stage": "realisations", "realisation": k, "of": MC_REALISATIONS})
-        optima.append(_refine_optimum(lambda x, s=seed_k: log_l(x, s), optima[0],
-                                      REFINE_EVALUATIONS + 4 * dim, 0.01))
+        # each run starts at a random point near the first optimum: a local run on a piecewise
+        # smooth surface stops near where it starts, and a common start would shrink the scatter
+        start = np.clip(optima[0] + REALISATION_START_SPREAD * rng.normal(size=dim), 1e-6, 1 - 1e-6)
+        optima.append(_refine_optimum(lambda x, s=seed_k: log_l(x, s), start,
+                                      REFINE_EVALUATIONS + 4 * dim, REALISATION_START_SPREAD))
     optima = np.array(optima)
     shift, mc_cov = _forward_model_error(optima)
     mc_sigma = np.sqrt(np.diag(mc_cov))
@@ -240,7 +251,6 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
         # the box holds the realisations' optima too
         scale[i] = float(np.clip(max(math.sqrt(2.0 * BOX_LOG_L_DROP / curvature), 3.0 * mc_sigma[i]), 0.002, 0.5))
 
-    rng = np.random.default_rng(seed)
     for attempt in range(3):
         box_lo = np.clip(x0 - scale, 1e-6, 1 - 1e-6)
         box_hi = np.clip(x0 + scale, 1e-6, 1 - 1e-6)
