@@ -20,6 +20,12 @@ measurable without a model of the medium:
   and x0 is the entry point along the line. Across the line the entry point
   is the symmetry axis itself.
 
+A glow whose light behind the fitted entry point is a large share of its
+peak has no distinct entry spot (strongly forward vMF lobes: the brightest
+spot is deep in the glow); it is refused with a message that asks for the
+entry point in the sidecar (``BEHIND_REFUSE``), and a softer one gets a
+wider uncertainty (``BEHIND_INFLATE``).
+
 Uncertainties are one standard deviation from the fit's covariance (entry
 point along the line), the curvature of the mirror mismatch (direction), and
 the photon noise of the image (``variance``), combined with a floor of
@@ -209,6 +215,7 @@ def register(image: np.ndarray, variance: np.ndarray | None = None, mask: np.nda
 
     if entry_px is None:
         entry, entry_sigma = _edge_fit(filled, variance, ix_axis, iy_axis, direction, radius, noise, valid)
+        entry_sigma = _check_light_behind(smooth, entry, direction, entry_sigma)
     else:
         entry, entry_sigma = (float(entry_px[0]), float(entry_px[1])), 0.0
     return Registration(
@@ -219,6 +226,37 @@ def register(image: np.ndarray, variance: np.ndarray | None = None, mask: np.nda
                                    if travel_direction_px is None else 0.0),
         source="image" if entry_px is None or travel_direction_px is None else "sidecar",
     )
+
+
+#: Light just behind the entry point (3-12 px back along the beam, 1.5 px smoothing) over the
+#: glow's peak: above ``BEHIND_REFUSE`` the "entry point" is inside the glow, not at its start.
+#: Calibrated on 64 renders (``acquisition/shape_calibration.py`` families, soap and wax, 0.1 and
+#: 0.2 mm pixels): correctly registered glows 0.03-0.19 (errors under 0.3 px); vmf:5 0.26-0.29
+#: (0.8-2.5 px off); strongly forward vMF lobes 0.23-0.32 (2.7-7.6 px off) or 0.82-0.89 (30 px
+#: off with a stated 0.1 px): the brightest spot is deep in the glow.
+BEHIND_REFUSE = 0.5
+#: Above this the entry point's uncertainty grows by ``BEHIND_SIGMA_PX`` px per unit of excess.
+BEHIND_INFLATE = 0.2
+BEHIND_SIGMA_PX = 40.0
+
+
+def light_behind_entry(smooth, entry, direction) -> float:
+    """Mean light 3-12 px behind ``entry`` along ``direction``, over the peak of ``smooth``."""
+    (ex, ey), (tx, ty) = entry, direction
+    t = -np.arange(3.0, 13.0)
+    behind = ndimage.map_coordinates(smooth, [ey + t * ty, ex + t * tx], order=1, mode="nearest")
+    return float(np.mean(behind) / max(float(smooth.max()), 1e-300))
+
+
+def _check_light_behind(smooth, entry, direction, sigma):
+    """Refuse an entry point that is inside the glow; widen the uncertainty of a soft one."""
+    behind = light_behind_entry(ndimage.gaussian_filter(smooth, 1.2), entry, direction)  # 1.0 + 1.2 ~ 1.5 px
+    if behind > BEHIND_REFUSE:
+        raise RegistrationError(
+            f"no distinct laser entry spot: the glow is {100 * behind:.0f} % of its peak just behind the "
+            "brightest spot (a strongly forward-scattering material carries the light deep before it "
+            "shows); give `camera.entry_px` and `laser.travel_direction_px` in the sidecar")
+    return float(math.hypot(sigma, BEHIND_SIGMA_PX * max(behind - BEHIND_INFLATE, 0.0)))
 
 
 def _noise_level(image, variance, valid):
