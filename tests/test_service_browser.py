@@ -58,7 +58,8 @@ def test_technician_uploads_a_dng_and_sees_the_report_with_contours(browser, ser
     assert "sign in" in browser.title  # no key yet: the sign-in page
     browser.find_element(By.ID, "api_key").send_keys("sfk_wrong")
     browser.find_element(By.ID, "sign_in").click()
-    assert "not valid" in browser.page_source
+    # the answer is a new page: wait for it (a loaded machine answers after the click returns)
+    wait.until(lambda driver: "not valid" in driver.page_source)
     browser.find_element(By.ID, "api_key").send_keys(key)
     browser.find_element(By.ID, "sign_in").click()
     wait.until(ec.presence_of_element_located((By.ID, "photo")))
