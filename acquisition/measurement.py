@@ -129,10 +129,13 @@ class Measurement:
         photosites are lit by the same photons, so their errors are correlated
         (the squared-weights sum of their variances, the fallback, is 20 %
         low for the soap sample at 32k photons). Without ``cell_weights`` the
-        render is already on the grid.
+        render is already on the grid (its variance from the batches when given).
         """
         radiance = np.asarray(radiance, dtype=np.float64)
         if self.cell_weights is None:
+            if batch_radiance is not None:
+                batches = np.asarray(batch_radiance, dtype=np.float64)
+                return radiance, batches.var(axis=0, ddof=1) / batches.shape[0]
             return radiance, (None if variance is None else np.asarray(variance, dtype=np.float64))
         rows, cols = self.shape
         w = self.cell_weights

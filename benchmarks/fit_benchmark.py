@@ -171,7 +171,7 @@ def write(results: dict) -> None:
         a = results["all_families"]
         lines += ["", "## All eight families, 256 x 256 soap (truth `hg:0.5`)", "",
                   f"{a['seconds']:.0f} s at {a['photons']:,} photons and {a['evaluations']} evaluations per stage "
-                  f"(goal: under 60 s); winner `{a['phase']}` ({a['winner']}); indistinguishable (dBIC < 10): "
+                  f"(goal: under 60 s); winner `{a['phase']}` ({a['winner']}); indistinguishable (dBIC < 10 + 2 se): "
                   f"{', '.join(a['indistinguishable']) or 'none'}; load {a['load']:.1f}. Per family: "
                   + ", ".join(f"{k} {v:.0f} s" for k, v in a["per_family_seconds"].items()) + "."]
     cov = results.get("coverage") or []

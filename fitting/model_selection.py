@@ -11,7 +11,11 @@ evidence). The data tell two families apart when their BIC differs by more
 than 10 ("very strong" on the Kass-Raftery scale [KassRaftery1995]_);
 families within 10 of the winner are reported as indistinguishable from it,
 which is how degenerate families (Fig. 1a: different phase functions, one
-appearance) show.
+appearance) show. The log-likelihoods come from renders, so a BIC difference
+has a Monte Carlo error too (``delta_bic_stderr``: twice the two families'
+``log_likelihood_stderr`` in quadrature, conservative since their
+verification renders share a seed); a family is indistinguishable from the
+winner while its difference is under 10 plus twice that error.
 
 The winner's shape class must agree with the contours': a winner with a
 forward vMF lobe predicts "apple", an HG-forward winner "teardrop"; a
@@ -52,9 +56,10 @@ class FitReport:
         ``parameters``.
     families : list of dict
         One entry per family: its :class:`FitResult` fields plus ``bic``,
-        ``evidence`` (-BIC/2) and ``delta_bic`` to the winner.
+        ``evidence`` (-BIC/2), ``delta_bic`` to the winner and its Monte Carlo
+        standard error ``delta_bic_stderr``.
     indistinguishable : list of str
-        Families within ``DISTINGUISHABLE_BIC`` of the winner.
+        Families within ``DISTINGUISHABLE_BIC`` plus twice ``delta_bic_stderr`` of the winner.
     shape_class : str or None
         The contours' class, when given.
     predicted_shape_class : str
@@ -105,13 +110,15 @@ def fit_families(measurement: Measurement, names: list[str] | None = None, fit_m
     entries.sort(key=lambda e: e["bic"])
     for e in entries:
         e["delta_bic"] = e["bic"] - entries[0]["bic"]
+        e["delta_bic_stderr"] = 2.0 * math.hypot(e["log_likelihood_stderr"], entries[0]["log_likelihood_stderr"])
     winner = entries[0]
     predicted = "apple" if winner["has_vmf_forward_lobe"] else "teardrop"
     agrees = None if shape_class in (None, "unknown") else (shape_class == predicted)
     return FitReport(
         best={k: winner[k] for k in ("family", "phase", "mean_cosine", "D_C", "C2", "parameters")},
         families=entries,
-        indistinguishable=[e["family"] for e in entries[1:] if e["delta_bic"] < DISTINGUISHABLE_BIC],
+        indistinguishable=[e["family"] for e in entries[1:]
+                           if e["delta_bic"] < DISTINGUISHABLE_BIC + 2.0 * e["delta_bic_stderr"]],
         shape_class=shape_class, predicted_shape_class=predicted, shape_agrees=agrees,
         timings={"total_seconds": time.perf_counter() - started,
                  **{e["family"]: e["seconds"] for e in entries}},

@@ -12,10 +12,16 @@ three stages with a growing photon budget:
    photons, relative tolerance ``xtol_rel`` on the unit coordinates and at
    most ``local_evaluations`` renders;
 3. **verification**: a fresh render (new seed) with 16x the photons at the
-   optimum; its log-likelihood is the one reported.
+   optimum (4x more once if its noise exceeds the data's:
+   ``VERIFY_NOISE_SHARE``); its log-likelihood, with the data's variance
+   alone as weights, is the one reported, with its Monte Carlo standard
+   error (:meth:`ForwardModel.log_likelihood_stderr`).
 
 Within a stage every render uses the same seed (common random numbers), so
-the objective is a smooth function of the parameters rather than noise. The
+the objective changes smoothly with the parameters between the rare flips
+of a random decision, rather than being fresh noise at every point. The
+weights of the search stages' likelihood include a fixed reference render
+variance (:meth:`ForwardModel.reset_weights`). The
 result says why each stage stopped (NLopt's return code and message).
 Parameters are clipped to their bounds by construction.
 """
@@ -101,6 +107,9 @@ class FitResult:
     seconds : float
     skipped : list of str
         What the forward model skipped (from the verification render).
+    log_likelihood_stderr : float
+        Monte Carlo standard error of ``log_likelihood`` (the verification
+        render's noise; :meth:`ForwardModel.log_likelihood_stderr`).
     """
 
     family: str
@@ -117,6 +126,7 @@ class FitResult:
     status: dict
     seconds: float
     skipped: list = field(default_factory=list)
+    log_likelihood_stderr: float = 0.0
 
     def to_json(self) -> str:
         return json.dumps(asdict(self))
@@ -136,8 +146,11 @@ FIT_TRACER_OVERRIDES = {"deposit_floor": 0.0}
 
 #: The verification render is redone with 4x the photons (at most this many times) while the
 #: render's variance exceeds this share of the data's over the glow (``ForwardModel.render_noise_share``).
-VERIFY_NOISE_SHARE = 0.25
-VERIFY_MAX_DOUBLINGS = 2
+#: The likelihood is unbiased at any photon count (``fitting.likelihood``), so this only bounds the
+#: Monte Carlo error of the verification's log-likelihood, which is reported with it
+#: (``FitResult.log_likelihood_stderr``; model selection counts it).
+VERIFY_NOISE_SHARE = 1.0
+VERIFY_MAX_DOUBLINGS = 1
 
 
 class ForwardModel:
@@ -183,6 +196,38 @@ class ForwardModel:
         if not glow.any():
             return 0.0
         return float(np.median(scale * scale * variance[glow] / np.maximum(m.variance[glow], 1e-300)))
+
+    def log_likelihood_stderr(self, render) -> float:
+        """Monte Carlo standard error of an unweighted :meth:`score` (the verification's).
+
+        The jackknife over the render's independent batch images [Efron1982]_: the
+        log-likelihood (data variance as weights, no entry shift) of each leave-one-batch-out
+        image, with its variance from the remaining batches; the error is
+        ``sqrt((B - 1) / B * sum (L_(b) - mean)^2)``. It holds for the nonlinear
+        statistic (the render's noise enters the debiased residuals squared) and for
+        correlated pixels. 0 when the render kept no batches.
+
+        .. [Efron1982] B. Efron, *The Jackknife, the Bootstrap and Other Resampling
+           Plans*, SIAM, 1982, ch. 3.
+        """
+        m = self.measurement
+        batches = render.batch_radiance
+        if batches is None or len(batches) < 3:
+            return 0.0
+        values = []
+        for k in range(len(batches)):
+            rest = np.delete(batches, k, axis=0)
+            image, variance = m.cells_from_render(rest.mean(axis=0), None, rest)
+            if m.kind == "raw":
+                like = raw_log_likelihood(m.signal, m.variance, m.valid, image, variance)
+            else:
+                like = posterised_log_likelihood(m.band, m.valid, image, variance)
+            values.append(like.log_likelihood)
+        values = np.array(values)
+        if np.any(values <= -1e299):
+            return 0.0
+        n = len(values)
+        return float(math.sqrt((n - 1) / n * np.sum((values - values.mean()) ** 2)))
 
     def score(self, values, photons: int, seed: int, weighted: bool = True) -> tuple[LikelihoodResult, object]:
         """Render at natural parameter ``values`` and score it: (likelihood, the render).
@@ -303,4 +348,5 @@ def fit_family(measurement: Measurement, family: Family, settings: FitSettings |
         phase=phase.to_spec(), mean_cosine=d.mean_cosine, D_C=d.D_C, C2=d.C2,
         log_likelihood=like.log_likelihood, chi2_per_pixel=like.chi2 / max(like.n_pixels, 1),
         scale=like.scale, nfev=model.renders, success=bool(success), status=status,
-        seconds=time.perf_counter() - started, skipped=list(render.skipped))
+        seconds=time.perf_counter() - started, skipped=list(render.skipped),
+        log_likelihood_stderr=model.log_likelihood_stderr(render))

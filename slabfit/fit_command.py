@@ -60,12 +60,14 @@ def run(args) -> int:
             lo68, hi68 = best["interval68"][key]
             lo95, hi95 = best["interval95"][key]
             print(f"  {key:12s} 68 % [{lo68:.4f}, {hi68:.4f}]   95 % [{lo95:.4f}, {hi95:.4f}]")
-    print(f"{'family':8s} {'phase':40s} {'log L':>12s} {'dBIC':>8s} {'chi2/px':>8s} {'renders':>7s} {'s':>6s}")
+    print(f"{'family':8s} {'phase':40s} {'log L':>12s} {'dBIC':>14s} {'chi2/px':>8s} {'renders':>7s} {'s':>6s}")
     for e in report.families:
-        print(f"{e['family']:8s} {e['phase'][:40]:40s} {e['log_likelihood']:12.5g} {e['delta_bic']:8.1f} "
+        dbic = f"{e['delta_bic']:.1f} +- {e.get('delta_bic_stderr', 0.0):.0f}"
+        print(f"{e['family']:8s} {e['phase'][:40]:40s} {e['log_likelihood']:12.5g} {dbic:>14s} "
               f"{e['chi2_per_pixel']:8.3f} {e['nfev']:7d} {e['seconds']:6.1f}")
     if report.indistinguishable:
-        print(f"the data cannot tell {best['family']} from: {', '.join(report.indistinguishable)} (dBIC < 10)")
+        print(f"the data cannot tell {best['family']} from: {', '.join(report.indistinguishable)} "
+              "(dBIC < 10 + 2 x its Monte Carlo error)")
     if report.shape_agrees is False:
         print(f"warning: the contours look {report.shape_class} but {best['family']} predicts "
               f"{report.predicted_shape_class}")

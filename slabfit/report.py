@@ -197,7 +197,7 @@ def write_fit_report(path, measurement, contour_report, fit_report, posterior=No
     rows = "".join(
         f"<tr><td>{html.escape(e['family'])}</td><td><code>{html.escape(e['phase'])}</code></td>"
         f"<td>{e['mean_cosine']:.4f}</td><td>{e['D_C']:.4f}</td><td>{e['C2']:.4f}</td>"
-        f"<td>{e['log_likelihood']:.6g}</td><td>{e['delta_bic']:.1f}</td><td>{e['evidence']:.6g}</td>"
+        f"<td>{e['log_likelihood']:.6g}</td><td>{e['delta_bic']:.1f} &plusmn; {e.get('delta_bic_stderr', 0.0):.0f}</td><td>{e['evidence']:.6g}</td>"
         f"<td>{e['chi2_per_pixel']:.3f}</td><td>{e['nfev']}</td><td>{e['seconds']:.1f}</td></tr>"
         for e in fit_report.families)
     parts.append("<h2>Families</h2><table><tr><th>family</th><th>phase</th><th>C&#772;</th><th>D<sub>C</sub></th>"
