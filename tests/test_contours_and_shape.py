@@ -90,3 +90,25 @@ def test_back_trough_finds_the_apple_and_not_the_egg():
     assert back_trough(apple, REG, 0.1, variance=np.full(apple.shape, 1.0)) == 0.0
     banded = np.floor(np.log(apple + 1e-6) / 0.4).clip(-8, 0) + 8
     assert back_trough(banded, REG, 0.1, banded=True) >= 1.0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("spec", ["hg:0.5", "vmf:5", "0.9*vmf:5+0.1*hg:-0.3"])
+def test_shape_class_of_a_render_is_that_of_its_low_noise_reference(spec):
+    # the calibration's labels (acquisition/shape_calibration.py): a render of 600k photons is
+    # classified as its 16x-photon reference glow looks (a back trough of 1 % or more: apple);
+    # vmf:5 in soap is an apple, the same lobe with a tenth of backward HG a teardrop
+    from acquisition.shape_calibration import REFERENCE_FACTOR, VISIBLE_TROUGH, measure
+    from renderer.phase import parse_phase
+    from renderer.slab_scene import Medium, SlabScene
+    from renderer.slab_tracer import TracerSettings, render_slab
+
+    scene = SlabScene(image_shape=(128, 128), pixel_pitch_mm=0.1)
+    truth = Registration(scene.entry_px, 0.0, scene.travel_direction_px, 0.0, "truth")
+    medium = Medium(0.99, 0.01, parse_phase(spec))
+    reference = render_slab(scene, medium, TracerSettings(photons=REFERENCE_FACTOR * 600_000, seed=2))
+    label = "apple" if measure(reference.radiance, reference.stderr, scene, truth)[1] >= VISIBLE_TROUGH else "teardrop"
+    render = render_slab(scene, medium, TracerSettings(photons=600_000, seed=1))
+    _, trough, contours = measure(render.radiance, render.stderr, scene, truth)
+    assert classify_contours(contours, trough).shape_class == label
+    assert label == ("apple" if spec == "vmf:5" else "teardrop")
