@@ -7,14 +7,18 @@ family's log-likelihood around the optimum):
 0. **realisations**: the fit's optimum was found with fewer photons, and
    one render's optimum is off the noise-free one by more than the data's
    own precision when the data are very informative (soap hg:0.5, 160k
-   photons: 0.0036 in g against 0.0006; the log-likelihood is only
-   piecewise smooth in the parameters, as roulette and Fresnel decisions
-   flip). So the optimum is found again by a short local BOBYQA run
-   (``REFINE_EVALUATIONS`` + 4-5 d renders) in each of ``MC_REALISATIONS``
-   independent render realisations (seeds); realisation 0 is the design's,
-   the others start at random points about its optimum
-   (``REALISATION_START_SPREAD``: a run stops near where it starts, and a
-   common start would shrink the scatter);
+   photons: 0.0036 in g against 0.0006). The log-likelihood of one
+   realisation is only piecewise smooth in the parameters (jumps of ~100
+   about a smooth trend at 480k photons, from random decisions that flip)
+   and, near g = 0.9, strongly skewed, so a local optimiser stops on its
+   steps. The optimum is therefore found in each of ``MC_REALISATIONS``
+   independent render realisations (seeds; realisation 0 is the design's)
+   by a coordinate-wise polish with least-squares parabolas through
+   symmetric stencils (``_profile_optimum``: ``PROFILE_POINTS`` renders over
+   +-``PROFILE_STEP``, halving, ``PROFILE_ITERATIONS`` passes), the first
+   after a short BOBYQA run from the fit's optimum, the others from random
+   points about the first (``REALISATION_START_SPREAD``: a common start
+   would shrink the scatter);
 1. **design**: around the best fit (unit-box coordinates of
    ``fitting.optimise``), the log-likelihood is rendered at the optimum,
    at +-delta along every axis, and at ``8 d + 4`` Latin-hypercube points of
@@ -81,12 +85,17 @@ MC_REALISATIONS = 5
 #: about the first optimum, and the run's initial step.
 REALISATION_START_SPREAD = 0.02
 
+#: The coordinate-wise parabola polish of each realisation's optimum (``_profile_optimum``):
+#: initial half-width (unit box), passes over the axes, renders per parabola.
+PROFILE_STEP = 0.025
+PROFILE_ITERATIONS = 3
+PROFILE_POINTS = 5
+
 #: Photons of a posterior design render, in units of ``FitSettings.photons``.
 DESIGN_PHOTONS_FACTOR = 16
 
 
-#: Renders of a local run for one realisation's optimum (plus 5 per dimension for the
-#: first, from the fit's optimum; 4 for the others, from the first's).
+#: Renders of the first realisation's short BOBYQA run from the fit's optimum (plus 5 per dimension).
 REFINE_EVALUATIONS = 8
 
 
@@ -113,6 +122,38 @@ def _refine_optimum(log_l, x0, evaluations: int, step: float) -> np.ndarray:
     except (nlopt.RoundoffLimited, RuntimeError):
         pass  # the best point seen is kept
     return best["x"]
+
+
+def _profile_optimum(log_l, x0, step, iterations: int, points: int) -> np.ndarray:
+    """Coordinate-wise polish of a maximum of ``log_l`` by symmetric least-squares parabolas.
+
+    Along each axis in turn: ``points`` renders evenly over +-``step`` about the
+    current point, a least-squares parabola through them, and a move to its
+    vertex when it is a maximum within the stencil (then the step halves), else
+    to the best stencil point. The log-likelihood of one render realisation is
+    only piecewise smooth and, near g = 0.9, strongly skewed: a parabola through
+    a symmetric stencil averages over its steps, where a local optimiser stops
+    on them or a wide response surface is pulled by the skew.
+    """
+    x = np.array(x0, dtype=float)
+    step = np.array(step, dtype=float)
+    offsets = np.linspace(-1.0, 1.0, points)
+    for _ in range(iterations):
+        for i in range(len(x)):
+            trial = np.repeat(x[None, :], points, axis=0)
+            trial[:, i] = np.clip(x[i] + offsets * step[i], 1e-6, 1 - 1e-6)
+            t = trial[:, i] - x[i]
+            y = np.array([log_l(p) for p in trial])
+            ok = y > -1e299
+            if ok.sum() < 3:
+                continue
+            c = np.polyfit(t[ok], y[ok], 2)
+            if c[0] < 0 and abs(-c[1] / (2 * c[0])) <= step[i]:
+                x[i] = float(np.clip(x[i] - c[1] / (2 * c[0]), 1e-6, 1 - 1e-6))
+                step[i] *= 0.5
+            else:
+                x[i] = float(trial[ok][int(np.argmax(y[ok])), i])
+    return x
 
 
 def _forward_model_error(optima) -> tuple[np.ndarray, np.ndarray]:
@@ -220,7 +261,8 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
     # 0. the optimum in MC_REALISATIONS independent render realisations (realisation 0 is the
     # design's): local runs from the fit's optimum, which was found with fewer photons
     seeds = [settings.seed + 7919 * k for k in range(MC_REALISATIONS)]
-    optima = [_refine_optimum(log_l, x0, REFINE_EVALUATIONS + 5 * dim, 0.02)]
+    first = _refine_optimum(log_l, x0, REFINE_EVALUATIONS + 5 * dim, 0.02)
+    optima = [_profile_optimum(log_l, first, np.full(dim, PROFILE_STEP), PROFILE_ITERATIONS, PROFILE_POINTS)]
     rng = np.random.default_rng(seed)
     for k, seed_k in enumerate(seeds[1:], start=1):
         if progress is not None:
@@ -228,8 +270,8 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
         # each run starts at a random point near the first optimum: a local run on a piecewise
         # smooth surface stops near where it starts, and a common start would shrink the scatter
         start = np.clip(optima[0] + REALISATION_START_SPREAD * rng.normal(size=dim), 1e-6, 1 - 1e-6)
-        optima.append(_refine_optimum(lambda x, s=seed_k: log_l(x, s), start,
-                                      REFINE_EVALUATIONS + 4 * dim, REALISATION_START_SPREAD))
+        optima.append(_profile_optimum(lambda x, s=seed_k: log_l(x, s), start, np.full(dim, PROFILE_STEP),
+                                       PROFILE_ITERATIONS, PROFILE_POINTS))
     optima = np.array(optima)
     shift, mc_cov = _forward_model_error(optima)
     mc_sigma = np.sqrt(np.diag(mc_cov))

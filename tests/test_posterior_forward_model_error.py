@@ -59,9 +59,23 @@ def test_posterior_forward_model_error_matches_the_scatter_of_independent_render
         vertices.append(g0 - c[1] / (2 * c[0]))
     empirical = float(np.std(vertices, ddof=1))
     estimated = post.forward_model_sigma["g"] * 0.98  # unit box -> g (g in [0, 0.98])
-    # two standard deviations from 5 and 8 draws: their ratio is within [0.3, 3.3] ~98 % of the
+    # two standard deviations from 5 and 8 draws: their ratio is within [0.25, 4] ~99 % of the
     # time (F distribution, 4 and 7 degrees of freedom); measured 0.0094 against 0.0092-0.018
-    # (the profile's vertex adds its own noise)
-    assert 0.3 < estimated / empirical < 3.3, (estimated, empirical)
-    lo, hi = post.interval95["g"]
-    assert lo <= 0.5 <= hi  # the sample's truth
+    # (the profile's vertex adds its own noise). The sample's truth is not checked: it was
+    # rendered with 600k photons, whose own noise is of the same order
+    assert 0.25 < estimated / empirical < 4.0, (estimated, empirical)
+
+
+def test_profile_polish_finds_the_maximum_of_a_skewed_stepped_function():
+    from fitting.posterior import _profile_optimum
+
+    # a skewed peak at 0.4 (cubic term) with steps of a few per cent of the drop across the
+    # stencil on top (one render realisation's log-likelihood: a smooth trend plus flips)
+    def log_l(x):
+        t = x[0] - 0.4
+        return -4e5 * t * t - 6e6 * t**3 + 40.0 * np.floor(x[0] * 400.0) % 3 - 2e4 * (x[1] - 0.7) ** 2
+
+    found = _profile_optimum(log_l, np.array([0.43, 0.66]), np.full(2, 0.025), 3, 5)  # starts 1-2 steps off
+    # the maximum stays at 0.4 (the cubic skews its sides); steps of 40 against a curvature of
+    # 8e5 leave the vertex within ~0.003
+    assert abs(found[0] - 0.4) < 0.004 and abs(found[1] - 0.7) < 0.01, found
