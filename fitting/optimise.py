@@ -138,8 +138,9 @@ class FitResult:
 
 #: Tracer settings of the fitting renders, where they differ from ``TracerSettings``' defaults.
 #: The roulette on small deposits (``deposit_floor``) keeps each image unbiased but makes dim
-#: pixels spiky, which the likelihood's render-variance term rewards (fresh soap hg:0.5 truths:
-#: g 0.490-0.492 with it, 0.499-0.507 without; ``benchmarks/fit_benchmark.py``).
+#: pixels spiky, so the residuals' noise changes from one parameter value to the next (measured
+#: with the earlier likelihood, which had the render's variance in its variance: fresh soap hg:0.5
+#: truths g 0.490-0.492 with it, 0.499-0.507 without; ``benchmarks/fit_benchmark.py``).
 #: Lane packing (``lane_photons`` > 1, 3.5x faster) keeps common random numbers because every
 #: photon has its own random stream (``renderer.slab_tracer``; ``tests/test_common_random_numbers.py``).
 FIT_TRACER_OVERRIDES = {"deposit_floor": 0.0}
@@ -218,11 +219,7 @@ class ForwardModel:
         for k in range(len(batches)):
             rest = np.delete(batches, k, axis=0)
             image, variance = m.cells_from_render(rest.mean(axis=0), None, rest)
-            if m.kind == "raw":
-                like = raw_log_likelihood(m.signal, m.variance, m.valid, image, variance)
-            else:
-                like = posterised_log_likelihood(m.band, m.valid, image, variance)
-            values.append(like.log_likelihood)
+            values.append(self._likelihood(image, variance).log_likelihood)
         values = np.array(values)
         if np.any(values <= -1e299):
             return 0.0
@@ -243,22 +240,23 @@ class ForwardModel:
         self.renders += 1
         m = self.measurement
         image, variance = m.cells_from_render(render.radiance, render.stderr**2, render.batch_radiance)
-        if m.kind == "raw":
-            extra = None
-            if weighted:
-                if self._weights is None:
-                    base = raw_log_likelihood(m.signal, m.variance, m.valid, image, variance)
-                    self._weights = (ndimage.gaussian_filter(base.scale**2 * variance, 1.0), photons)
-                reference, reference_photons = self._weights
-                extra = reference * (reference_photons / photons)
-
-            def likelihood(model, model_variance):
-                return raw_log_likelihood(m.signal, m.variance, m.valid, model, model_variance, extra)
-        else:
-            def likelihood(model, model_variance):
-                return posterised_log_likelihood(m.band, m.valid, model, model_variance)
-        like, _ = profile_entry_shift(likelihood, image, variance, self.entry_sigma_px)
+        extra = None
+        if m.kind == "raw" and weighted:
+            if self._weights is None:
+                base = self._likelihood(image, variance)
+                self._weights = (ndimage.gaussian_filter(base.scale**2 * variance, 1.0), photons)
+            reference, reference_photons = self._weights
+            extra = reference * (reference_photons / photons)
+        like, _ = profile_entry_shift(lambda model, model_variance: self._likelihood(model, model_variance, extra),
+                                      image, variance, self.entry_sigma_px)
         return like, render
+
+    def _likelihood(self, image, variance, weight_variance=None) -> LikelihoodResult:
+        """The measurement's likelihood (RAW or posterised) of a render sampled on its grid."""
+        m = self.measurement
+        if m.kind == "raw":
+            return raw_log_likelihood(m.signal, m.variance, m.valid, image, variance, weight_variance)
+        return posterised_log_likelihood(m.band, m.valid, image, variance)
 
 
 def fit_family(measurement: Measurement, family: Family, settings: FitSettings | None = None,

@@ -81,8 +81,8 @@ BOX_LOG_L_DROP = 30.0
 #: Independent noise realisations (seeds) of the renders for the forward-model error of the optimum.
 MC_REALISATIONS = 5
 
-#: Standard deviation (unit box) of the random start of each further realisation's local run
-#: about the first optimum, and the run's initial step.
+#: Standard deviation (unit box) of the random start of each further realisation's polish
+#: about the first optimum.
 REALISATION_START_SPREAD = 0.02
 
 #: The coordinate-wise parabola polish of each realisation's optimum (``_profile_optimum``):
@@ -159,8 +159,8 @@ def _profile_optimum(log_l, x0, step, iterations: int, points: int) -> np.ndarra
 def _forward_model_error(optima) -> tuple[np.ndarray, np.ndarray]:
     """(shift, covariance) of the optimum over independent render realisations.
 
-    ``optima`` holds the optimum of each realisation (rows, relative to the
-    design centre); row 0 is the one the chain was sampled on. The mean over
+    ``optima`` holds the optimum of each realisation (rows, unit box); row 0
+    is the one the chain was sampled on. The mean over
     the realisations is the better estimate of the noise-free optimum: the
     shift is it minus row 0. The sample covariance (ddof 1) is the
     forward-model error of one realisation's optimum.
@@ -259,7 +259,7 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
         return like.log_likelihood
 
     # 0. the optimum in MC_REALISATIONS independent render realisations (realisation 0 is the
-    # design's): local runs from the fit's optimum, which was found with fewer photons
+    # design's), from the fit's optimum, which was found with fewer photons
     seeds = [settings.seed + 7919 * k for k in range(MC_REALISATIONS)]
     first = _refine_optimum(log_l, x0, REFINE_EVALUATIONS + 5 * dim, 0.02)
     optima = [_profile_optimum(log_l, first, np.full(dim, PROFILE_STEP), PROFILE_ITERATIONS, PROFILE_POINTS)]
@@ -267,8 +267,8 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
     for k, seed_k in enumerate(seeds[1:], start=1):
         if progress is not None:
             progress({"stage": "realisations", "realisation": k, "of": MC_REALISATIONS})
-        # each run starts at a random point near the first optimum: a local run on a piecewise
-        # smooth surface stops near where it starts, and a common start would shrink the scatter
+        # each polish starts at a random point near the first optimum: on a piecewise smooth
+        # surface it ends near where it starts, and a common start would shrink the scatter
         start = np.clip(optima[0] + REALISATION_START_SPREAD * rng.normal(size=dim), 1e-6, 1 - 1e-6)
         optima.append(_profile_optimum(lambda x, s=seed_k: log_l(x, s), start, np.full(dim, PROFILE_STEP),
                                        PROFILE_ITERATIONS, PROFILE_POINTS))
