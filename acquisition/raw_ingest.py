@@ -12,11 +12,18 @@ Steps (spec, *Sensor*):
    four values R, G1, G2, B in DN above black.
 4. **Noise model**: the variance of a photosite is ``a * s + b`` (DN^2, s in
    DN above black: shot noise through the gain a = DN/e-, read noise b),
-   estimated from the data by regressing the local variance of the
-   difference G1 - G2 of the two greens of each cell (which removes most of
-   the signal), with its 3x3 local mean removed (which removes the rest, a
-   locally linear gradient; for white noise this keeps 8/9 of the
-   variance), on their mean, over patches (a robust least-squares fit).
+   estimated from the data by regressing, over patches, the mean square of a
+   high-pass filter of the green photosites on their mean signal (a robust
+   least-squares fit). The greens form a square lattice turned by 45 degrees;
+   the filter is the product of second differences along its two axes
+   (Immerkaer, "Fast noise variance estimation", CVIU 64, 1996, on that
+   lattice): 4 at the site, -2 at its four diagonal green neighbours, 1 at
+   the four greens two photosites away along the rows and columns. It
+   annihilates every polynomial of degree 3 in the image, so a glow's
+   gradient and curvature do not pass for noise (the difference of the two
+   greens of a cell, used before, called a sharp wax glow's curvature noise
+   and overestimated the gain 2x); for white noise its output's variance is
+   sum(w^2) = 36 times the photosite's.
 5. **Channel weights** from the laser wavelength: the relative responses r_c
    of the camera's R, G, B filters at ``laser.wavelength_nm``
    (``acquisition.synthetic.channel_responses``, colour-science's measured
@@ -89,41 +96,67 @@ def _read_cfa(path: Path):
     return cfa, colors, desc, black, white
 
 
-def estimate_noise_model(g1: np.ndarray, g2: np.ndarray, valid: np.ndarray, patch: int = 8):
-    """(a, b) of ``var = a * s + b`` from the two greens of each cell (module docstring, step 4).
+#: The high-pass filter of the noise model on the green lattice (module docstring, step 4):
+#: (row offset, column offset, weight) in photosites.
+_NOISE_STENCIL = ((0, 0, 4.0), (1, 1, -2.0), (-1, -1, -2.0), (1, -1, -2.0), (-1, 1, -2.0),
+                  (2, 0, 1.0), (-2, 0, 1.0), (0, 2, 1.0), (0, -2, 1.0))
+_NOISE_GAIN = sum(w * w for _, _, w in _NOISE_STENCIL)  # 36: variance gain for white noise
+#: Independent samples per filtered green site of a patch: overlapping stencils correlate
+#: neighbouring outputs (measured on white noise, 16 x 16 patches: the patch mean of the squared
+#: output has the variance of 0.30 x the greens' count of independent squares).
+_NOISE_EFFICIENCY = 0.30
+
+
+def estimate_noise_model(signal: np.ndarray, green: np.ndarray, valid: np.ndarray, patch: int = 16):
+    """(a, b) of ``var = a * s + b`` from the green photosites (module docstring, step 4).
 
     Parameters
     ----------
-    g1, g2 : ndarray
-        The two green planes, DN above black.
-    valid : ndarray of bool
-        Cells to use (unsaturated).
+    signal : ndarray, shape (rows, cols)
+        The CFA in DN above black (after any dark frame).
+    green : ndarray of bool, same shape
+        The green photosites.
+    valid : ndarray of bool, same shape
+        Photosites to use (unsaturated and away from saturation).
     patch : int
-        Patch size in cells.
+        Patch size in photosites.
+
+    Raises
+    ------
+    AcquisitionError
+        Fewer than four patches with enough usable greens.
     """
-    rows, cols = g1.shape
-    means, variances = [], []
-    diff = g1 - g2
-    diff = diff - ndimage.uniform_filter(diff, size=3, mode="mirror")  # var kept: 8/9
-    mean = 0.5 * (g1 + g2)
+    signal = np.asarray(signal, dtype=np.float64)
+    rows, cols = signal.shape
+    use = green & valid
+    inner = (slice(2, rows - 2), slice(2, cols - 2))
+
+    def shifted(a, dr, dc):
+        return a[2 + dr:rows - 2 + dr, 2 + dc:cols - 2 + dc]
+
+    filtered = np.zeros_like(signal)
+    usable = np.zeros_like(use)
+    filtered[inner] = sum(w * shifted(signal, dr, dc) for dr, dc, w in _NOISE_STENCIL)
+    usable[inner] = np.logical_and.reduce([shifted(use, dr, dc) for dr, dc, _ in _NOISE_STENCIL])
+    means, variances, counts = [], [], []
     for i in range(0, rows - patch + 1, patch):
         for j in range(0, cols - patch + 1, patch):
-            ok = valid[i:i + patch, j:j + patch]
-            if ok.sum() < patch * patch * 0.9:
+            ok = usable[i:i + patch, j:j + patch]
+            if ok.sum() < 0.45 * patch * patch:  # 90 % of the patch's greens
                 continue
-            d = diff[i:i + patch, j:j + patch][ok]
-            m = mean[i:i + patch, j:j + patch][ok]
-            means.append(m.mean())
-            variances.append(0.5 * np.var(d, ddof=1) * 9.0 / 8.0)  # var(g1 - g2) = 2 var(g)
+            means.append(signal[i:i + patch, j:j + patch][ok].mean())
+            variances.append(np.mean(filtered[i:i + patch, j:j + patch][ok] ** 2) / _NOISE_GAIN)
+            counts.append(ok.sum())
     if len(means) < 4:
         raise AcquisitionError("too few flat patches to estimate the sensor noise; is the image tiny?")
     x, y = np.array(means), np.array(variances)
-    # Robust weighted straight-line fit. A patch variance from n samples has a standard deviation
-    # of var * sqrt(2 / (n - 1)), so each patch is weighted by 1 / var^2 of the current line
-    # (iteratively reweighted least squares); otherwise the bright patches, whose variances are
-    # hundreds of times larger, decide the intercept b by extrapolation and it swings with the
-    # seed. Patches more than 3 of their own standard deviations off the line are dropped.
-    n_eff = 0.9 * patch * patch
+    # Robust weighted straight-line fit. A patch's mean square from n_eff independent squares has
+    # a standard deviation of var * sqrt(2 / n_eff), so each patch is weighted by 1 / var^2 of the
+    # current line (iteratively reweighted least squares); otherwise the bright patches, whose
+    # variances are hundreds of times larger, decide the intercept b by extrapolation and it
+    # swings with the seed. Patches more than 3 of their own standard deviations off the line
+    # are dropped.
+    n_eff = _NOISE_EFFICIENCY * np.array(counts, dtype=np.float64)
     keep = np.ones(len(x), bool)
     weight = np.ones(len(x))
     coef = np.zeros(2)
@@ -132,7 +165,7 @@ def estimate_noise_model(g1: np.ndarray, g2: np.ndarray, valid: np.ndarray, patc
         coef, *_ = np.linalg.lstsq(design, y[keep] * np.sqrt(weight[keep]), rcond=None)
         line = np.maximum(coef[0] * x + coef[1], 1e-6 * max(float(np.max(y)), 1e-12))
         weight = 1.0 / line**2
-        keep = np.abs(y - line) < 3.0 * line * np.sqrt(2.0 / (n_eff - 1.0)) + 0.05 * np.abs(y)
+        keep = np.abs(y - line) < 3.0 * line * np.sqrt(2.0 / n_eff) + 0.05 * np.abs(y)
         if keep.sum() < 4:
             keep = np.ones(len(x), bool)
     a, b = float(max(coef[0], 1e-6)), float(max(coef[1], 1e-6))
@@ -178,7 +211,16 @@ def read_raw(path, sidecar: Sidecar | None = None, dark_frame=None) -> Measureme
     saturated = np.logical_or.reduce(sat_planes)
     invalid = ndimage.binary_dilation(saturated, structure=np.ones((3, 3), bool))
     greens = [p for p, n in zip(planes, names) if n == "G"]
-    a, b = estimate_noise_model(greens[0], greens[1], ~invalid)
+    green_sites = np.isin(colors, [k for k, n in enumerate(desc) if n == "G"])
+    invalid_sites = np.repeat(np.repeat(invalid, 2, axis=0), 2, axis=1)
+    try:
+        a, b = estimate_noise_model(signal, green_sites, ~invalid_sites)
+    except AcquisitionError:
+        if saturated.mean() > 0.1:  # no unsaturated patches left to measure the noise in
+            raise AcquisitionError(
+                f"{path.name}: {100 * saturated.mean():.0f} % of the image is saturated; lower the "
+                "exposure (shorter time, smaller aperture, ND filter) and photograph again") from None
+        raise
     outlier = []
     for p in planes:
         med = ndimage.median_filter(p, size=3, mode="mirror")

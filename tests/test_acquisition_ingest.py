@@ -219,3 +219,24 @@ def test_jpeg_posterised_levels_survive_compression(tmp_path, acquisition):
     assert m.levels == 8
     png = load_measurement(path.with_suffix(".png"))
     assert np.mean(m.band == png.band) > 0.97
+
+
+def test_noise_model_is_not_fooled_by_a_sharp_glow():
+    # A glow 2.5 photosites wide (a wax glow on a fine sensor) with no render noise: its curvature
+    # is not noise. The earlier estimator (difference of a cell's two greens, 3x3 mean removed)
+    # made the gain 0.5 into 95 here. Stderr of one estimate ~9 % (measured over seeds), so the
+    # mean of three is held to 12 %; b to 25 % (stderr ~7 %).
+    from acquisition.raw_ingest import estimate_noise_model
+    from acquisition.synthetic import bayer_channels
+
+    gain, read_e = 0.5, 3.0
+    rows, cols = np.indices((256, 256))
+    electrons = (25_000 * np.exp(-0.5 * ((rows - 128.3) ** 2 + (cols - 120.7) ** 2) / 2.5**2)
+                 * (1 + 0.3 * np.cos(cols / 7.0)) + 40 * np.exp(-np.hypot(rows - 128, cols - 128) / 60))
+    green = bayer_channels(electrons.shape) == 1
+    rng = np.random.default_rng(5)
+    fits = [estimate_noise_model(np.round(gain * (rng.poisson(electrons) + rng.normal(0, read_e, electrons.shape))),
+                                 green, np.ones_like(green)) for _ in range(3)]
+    a, b = np.mean(fits, axis=0)
+    assert a == pytest.approx(gain, rel=0.12)
+    assert b == pytest.approx(gain**2 * read_e**2 + 1 / 12, rel=0.25)  # + DN rounding
