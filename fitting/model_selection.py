@@ -13,9 +13,13 @@ families within 10 of the winner are reported as indistinguishable from it,
 which is how degenerate families (Fig. 1a: different phase functions, one
 appearance) show. The log-likelihoods come from renders, so a BIC difference
 has a Monte Carlo error too (``delta_bic_stderr``: twice the two families'
-``log_likelihood_stderr`` in quadrature, conservative since their
-verification renders share a seed); a family is indistinguishable from the
-winner while its difference is under 10 plus twice that error.
+``log_likelihood_stderr`` in quadrature; their verification renders share a
+seed, but their errors were measured to be uncorrelated); a family is
+indistinguishable from the winner while its difference is under 10 plus
+twice that error. Families too close to call that way are verified again
+with 4x the photons, with the winner (``REFINE_ROUNDS`` times at most), so
+the verification's photons go where the ranking needs them: a clear winner
+costs one 16x render per family.
 
 The winner's shape class must agree with the contours': a winner with a
 forward vMF lobe predicts "apple", an HG-forward winner "teardrop"; a
@@ -37,12 +41,14 @@ from typing import Callable
 
 from acquisition.measurement import Measurement
 from renderer.phase.families import FAMILIES, family
-from fitting.optimise import FitResult, FitSettings, fit_family
+from fitting.optimise import FitResult, FitSettings, fit_family, refine_verification
 
-__all__ = ["FitReport", "fit_families", "DISTINGUISHABLE_BIC"]
+__all__ = ["FitReport", "fit_families", "DISTINGUISHABLE_BIC", "REFINE_ROUNDS"]
 
 #: BIC difference above which the data tell two families apart.
 DISTINGUISHABLE_BIC = 10.0
+#: Rounds of 4x re-verification of the families too close to call (module docstring).
+REFINE_ROUNDS = 1
 
 
 @dataclass
@@ -92,34 +98,56 @@ def fit_families(measurement: Measurement, names: list[str] | None = None, fit_m
     names = list(names or FAMILIES)
     started = time.perf_counter()
     n_pixels = int(measurement.valid.sum())
-    entries, results = [], {}
+    families, results = {}, {}
     for name in names:
-        fam = family(name, fit_medium=fit_medium)
+        families[name] = fam = family(name, fit_medium=fit_medium)
 
         def stage_progress(info, name=name):
             if progress is not None:
                 progress({"family": name, **info})
 
-        result: FitResult = fit_family(measurement, fam, settings, progress=stage_progress)
-        k = fam.dimension + 1
-        bic = -2.0 * result.log_likelihood + k * math.log(max(n_pixels, 2))
-        entry = asdict(result)
-        entry.update(bic=bic, evidence=-0.5 * bic, has_vmf_forward_lobe=fam.has_vmf_forward_lobe)
-        entries.append(entry)
-        results[name] = result
-    entries.sort(key=lambda e: e["bic"])
-    for e in entries:
-        e["delta_bic"] = e["bic"] - entries[0]["bic"]
-        e["delta_bic_stderr"] = 2.0 * math.hypot(e["log_likelihood_stderr"], entries[0]["log_likelihood_stderr"])
+        results[name] = fit_family(measurement, fam, settings, progress=stage_progress)
+    entries = _ranked(results, families, n_pixels)
+    for _ in range(REFINE_ROUNDS):
+        close = _too_close(entries)
+        if not close:
+            break
+        for name in [entries[0]["family"], *close]:
+            if progress is not None:
+                progress({"family": name, "stage": "verification", "nfev": results[name].nfev,
+                          "best_log_likelihood": results[name].log_likelihood})
+            results[name] = refine_verification(measurement, families[name], results[name])
+        entries = _ranked(results, families, n_pixels)
     winner = entries[0]
     predicted = "apple" if winner["has_vmf_forward_lobe"] else "teardrop"
     agrees = None if shape_class in (None, "unknown") else (shape_class == predicted)
     return FitReport(
         best={k: winner[k] for k in ("family", "phase", "mean_cosine", "D_C", "C2", "parameters")},
         families=entries,
-        indistinguishable=[e["family"] for e in entries[1:]
-                           if e["delta_bic"] < DISTINGUISHABLE_BIC + 2.0 * e["delta_bic_stderr"]],
+        indistinguishable=_too_close(entries),
         shape_class=shape_class, predicted_shape_class=predicted, shape_agrees=agrees,
         timings={"total_seconds": time.perf_counter() - started,
                  **{e["family"]: e["seconds"] for e in entries}},
     )
+
+
+def _ranked(results: dict, families: dict, n_pixels: int) -> list[dict]:
+    """Entries of :class:`FitReport.families`, best BIC first, with their differences to it."""
+    entries = []
+    for name, result in results.items():
+        fam = families[name]
+        k = fam.dimension + 1
+        bic = -2.0 * result.log_likelihood + k * math.log(max(n_pixels, 2))
+        entry = asdict(result)
+        entry.update(bic=bic, evidence=-0.5 * bic, has_vmf_forward_lobe=fam.has_vmf_forward_lobe)
+        entries.append(entry)
+    entries.sort(key=lambda e: e["bic"])
+    for e in entries:
+        e["delta_bic"] = e["bic"] - entries[0]["bic"]
+        e["delta_bic_stderr"] = 2.0 * math.hypot(e["log_likelihood_stderr"], entries[0]["log_likelihood_stderr"])
+    return entries
+
+
+def _too_close(entries: list[dict]) -> list[str]:
+    """Families the data cannot tell from the winner: dBIC < 10 + 2 x its Monte Carlo error."""
+    return [e["family"] for e in entries[1:] if e["delta_bic"] < DISTINGUISHABLE_BIC + 2.0 * e["delta_bic_stderr"]]

@@ -11,11 +11,14 @@ three stages with a growing photon budget:
 2. **local**: NLopt ``LN_BOBYQA`` from the global optimum, with 4x the
    photons, relative tolerance ``xtol_rel`` on the unit coordinates and at
    most ``local_evaluations`` renders;
-3. **verification**: a fresh render (new seed) with 16x the photons at the
-   optimum (4x more once if its noise exceeds the data's:
-   ``VERIFY_NOISE_SHARE``); its log-likelihood, with the data's variance
-   alone as weights, is the one reported, with its Monte Carlo standard
-   error (:meth:`ForwardModel.log_likelihood_stderr`).
+3. **verification**: a fresh render (new seed) with ``VERIFY_PHOTONS_FACTOR``
+   x the photons at the optimum (:func:`verify_fit`); its log-likelihood,
+   with the data's variance alone as weights, is the one reported, with its
+   Monte Carlo standard error (:meth:`ForwardModel.log_likelihood_stderr`).
+   The likelihood is unbiased at any photon count (``fitting.likelihood``),
+   so more photons only shrink that error; model selection asks for them
+   where two families are too close to call (:func:`refine_verification`,
+   ``fitting.model_selection``), not for every family.
 
 Within a stage every render uses the same seed (common random numbers), so
 the objective changes smoothly with the parameters between the rare flips
@@ -31,7 +34,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Callable
 
 import nlopt
@@ -46,7 +49,8 @@ from renderer.phase import describe
 from renderer.slab_scene import Medium, SlabScene
 from renderer.slab_tracer import TracerSettings, render_slab
 
-__all__ = ["FitResult", "FitSettings", "fit_family", "ForwardModel"]
+__all__ = ["FitResult", "FitSettings", "fit_family", "ForwardModel", "verify_fit", "refine_verification",
+           "VERIFY_PHOTONS_FACTOR"]
 
 _NLOPT_MESSAGES = {
     nlopt.SUCCESS: "success", nlopt.STOPVAL_REACHED: "stopval reached",
@@ -145,13 +149,8 @@ class FitResult:
 #: photon has its own random stream (``renderer.slab_tracer``; ``tests/test_common_random_numbers.py``).
 FIT_TRACER_OVERRIDES = {"deposit_floor": 0.0}
 
-#: The verification render is redone with 4x the photons (at most this many times) while the
-#: render's variance exceeds this share of the data's over the glow (``ForwardModel.render_noise_share``).
-#: The likelihood is unbiased at any photon count (``fitting.likelihood``), so this only bounds the
-#: Monte Carlo error of the verification's log-likelihood, which is reported with it
-#: (``FitResult.log_likelihood_stderr``; model selection counts it).
-VERIFY_NOISE_SHARE = 1.0
-VERIFY_MAX_DOUBLINGS = 1
+#: Photons of the verification render, in multiples of ``FitSettings.photons``.
+VERIFY_PHOTONS_FACTOR = 16
 
 
 class ForwardModel:
@@ -186,17 +185,6 @@ class ForwardModel:
         fitted = self.family.medium(values)
         sigma_s, sigma_a = fitted if fitted is not None else self.coefficients
         return Medium(sigma_s, sigma_a, self.family.phase(values))
-
-    def render_noise_share(self, render, scale: float) -> float:
-        """Median over the glow of the render's variance over the data's (RAW); 0 for posterised data."""
-        m = self.measurement
-        if m.kind != "raw":
-            return 0.0
-        image, variance = m.cells_from_render(render.radiance, render.stderr**2, render.batch_radiance)
-        glow = m.valid & (image > 0.05 * float(np.max(image)))
-        if not glow.any():
-            return 0.0
-        return float(np.median(scale * scale * variance[glow] / np.maximum(m.variance[glow], 1e-300)))
 
     def log_likelihood_stderr(self, render) -> float:
         """Monte Carlo standard error of an unweighted :meth:`score` (the verification's).
@@ -327,24 +315,48 @@ def fit_family(measurement: Measurement, family: Family, settings: FitSettings |
     if best["unit"] is not None and local.last_optimum_value() > best["value"]:
         x = best["unit"]
     values = family.from_unit(x)
-    # verification with a fresh render, with photons enough that the render's own variance is a
-    # small part of the data's (else families are ranked by how noisy their renders are)
-    photons = 16 * settings.photons
-    like, render = model.score(values, photons, settings.seed + 1000, weighted=False)
-    for extra in range(VERIFY_MAX_DOUBLINGS):
-        if model.render_noise_share(render, like.scale) <= VERIFY_NOISE_SHARE:
-            break
-        photons *= 4
-        like, render = model.score(values, photons, settings.seed + 1001 + extra, weighted=False)
-    status["verification_photons"] = int(photons)
     phase = family.phase(values)
     d = describe(phase)
-    success = code > 0 and math.isfinite(like.log_likelihood) and like.log_likelihood > -1e299
-    return FitResult(
+    result = FitResult(
         family=family.name,
         parameters={n: float(v) for n, v in zip(family.names, values)},
         phase=phase.to_spec(), mean_cosine=d.mean_cosine, D_C=d.D_C, C2=d.C2,
-        log_likelihood=like.log_likelihood, chi2_per_pixel=like.chi2 / max(like.n_pixels, 1),
-        scale=like.scale, nfev=model.renders, success=bool(success), status=status,
-        seconds=time.perf_counter() - started, skipped=list(render.skipped),
-        log_likelihood_stderr=model.log_likelihood_stderr(render))
+        log_likelihood=-math.inf, chi2_per_pixel=math.inf, scale=0.0, nfev=model.renders,
+        success=code > 0, status=status, seconds=0.0)
+    return verify_fit(model, result, VERIFY_PHOTONS_FACTOR * settings.photons, settings.seed + 1000,
+                      started=started)
+
+
+def verify_fit(model: ForwardModel, result: FitResult, photons: int, seed: int,
+               started: float | None = None) -> FitResult:
+    """``result`` with its log-likelihood from a fresh render of ``photons`` photons (stage 3).
+
+    The render's seed differs from the search's, its weights are the data's variance alone (the
+    same for every family: model selection compares these), and the reported
+    ``log_likelihood_stderr`` is its Monte Carlo error. ``nfev`` counts the render;
+    ``seconds`` grows by the time spent (or is the time since ``started``).
+    """
+    t0 = time.perf_counter()
+    values = np.array([result.parameters[n] for n in model.family.names])
+    renders = model.renders
+    like, render = model.score(values, int(photons), int(seed), weighted=False)
+    status = dict(result.status, verification_photons=int(photons), verification_seed=int(seed))
+    success = bool(result.success and math.isfinite(like.log_likelihood) and like.log_likelihood > -1e299)
+    seconds = (time.perf_counter() - started) if started is not None else result.seconds + time.perf_counter() - t0
+    return replace(result, log_likelihood=like.log_likelihood,
+                   chi2_per_pixel=like.chi2 / max(like.n_pixels, 1), scale=like.scale,
+                   nfev=result.nfev + model.renders - renders, success=success, status=status,
+                   seconds=seconds, skipped=list(render.skipped),
+                   log_likelihood_stderr=model.log_likelihood_stderr(render))
+
+
+def refine_verification(measurement: Measurement, family: Family, result: FitResult,
+                        factor: int = 4) -> FitResult:
+    """Verify ``result`` again with ``factor`` x its verification photons and a new seed.
+
+    Shrinks the Monte Carlo error of its log-likelihood by about ``sqrt(factor)``
+    (``fitting.model_selection`` calls it for families too close to call).
+    """
+    photons = int(result.status.get("verification_photons", VERIFY_PHOTONS_FACTOR * FitSettings.photons))
+    seed = int(result.status.get("verification_seed", 1000)) + 1
+    return verify_fit(ForwardModel(measurement, family), result, factor * photons, seed)

@@ -1,0 +1,76 @@
+"""Model selection across families: BIC ranking, verification photons where the ranking needs them."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+import fitting.model_selection as selection
+from acquisition.load import load_measurement
+from fitting.model_selection import DISTINGUISHABLE_BIC, FitReport, fit_families
+from fitting.optimise import FitResult, FitSettings
+
+SAMPLES = Path(__file__).resolve().parents[1] / "samples"
+
+
+def _fake_result(name: str, log_likelihood: float, stderr: float) -> FitResult:
+    return FitResult(family=name, parameters={}, phase="iso", mean_cosine=0.0, D_C=0.0, C2=0.0,
+                     log_likelihood=log_likelihood, chi2_per_pixel=1.0, scale=1.0, nfev=1, success=True,
+                     status={"verification_photons": 1000, "verification_seed": 1}, seconds=0.0,
+                     log_likelihood_stderr=stderr)
+
+
+@pytest.fixture
+def stand_in_fits(monkeypatch):
+    """fit_family and refine_verification replaced: log-likelihoods from a table; refining
+    moves a family to its `refined` value with a quarter of the error."""
+    table = {"hg": (-1000.0, 5.0, -1000.0), "vmf": (-1010.0, 5.0, -1030.0), "hg+iso": (-5000.0, 5.0, None)}
+    refined = []
+
+    def fit_family(measurement, fam, settings=None, progress=None):
+        value, stderr, _ = table[fam.name]
+        return _fake_result(fam.name, value, stderr)
+
+    def refine_verification(measurement, fam, result, factor=4):
+        refined.append(fam.name)
+        return replace(result, log_likelihood=table[fam.name][2], log_likelihood_stderr=result.log_likelihood_stderr / 2)
+
+    monkeypatch.setattr(selection, "fit_family", fit_family)
+    monkeypatch.setattr(selection, "refine_verification", refine_verification)
+    return refined
+
+
+def test_only_the_winner_and_families_too_close_to_call_are_verified_again(stand_in_fits):
+    measurement = load_measurement(SAMPLES / "soap_hg.dng")
+    report = fit_families(measurement, ["hg", "vmf", "hg+iso"])
+    # vmf is 20 BIC behind with an error of 2 * hypot(5, 5) = 14: under 10 + 28, too close
+    assert sorted(stand_in_fits) == ["hg", "vmf"]
+    # after refinement: 60 behind with an error of 2 * hypot(2.5, 2.5) = 7: told apart
+    by_name = {e["family"]: e for e in report.families}
+    assert by_name["vmf"]["delta_bic"] == pytest.approx(60.0)
+    assert by_name["vmf"]["delta_bic_stderr"] == pytest.approx(2 * math.hypot(2.5, 2.5))
+    assert report.indistinguishable == []
+    assert report.best["family"] == "hg"
+    assert FitReport.from_json(report.to_json()) == report
+
+
+def test_a_clear_winner_costs_no_second_verification(stand_in_fits):
+    measurement = load_measurement(SAMPLES / "soap_hg.dng")
+    report = fit_families(measurement, ["hg", "hg+iso"])
+    assert stand_in_fits == []
+    assert report.families[1]["delta_bic"] > DISTINGUISHABLE_BIC + 2 * report.families[1]["delta_bic_stderr"]
+
+
+def test_a_forward_vmf_lobe_wins_on_an_apple_shaped_wax_glow():
+    # wax_vmf: truth vmf:10 in wax (samples/make_samples.py), whose glow is an apple (Fig. 3).
+    # Measured at these budgets, seeds 1 and 2: hg trails by dBIC 6.2e5 and 6.3e5 with Monte
+    # Carlo errors of 6.6e3 and 6.0e3 (a wax glow is sharp: HG cannot make the apple)
+    measurement = load_measurement(SAMPLES / "wax_vmf.dng")
+    report = fit_families(measurement, ["hg", "vmf"], settings=FitSettings(photons=8_000, global_evaluations=12,
+                                                                           local_evaluations=12))
+    assert report.best["family"] == "vmf"
+    assert report.indistinguishable == []
+    assert report.predicted_shape_class == "apple"
