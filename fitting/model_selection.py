@@ -59,7 +59,8 @@ class FitReport:
     ----------
     best : dict
         The winner: ``family``, ``phase``, ``mean_cosine``, ``D_C``, ``C2``,
-        ``parameters``.
+        ``parameters`` and ``estimate`` ("optimum": the optimiser's; a posterior,
+        when sampled, makes them its median and keeps the optimum under ``optimum``).
     families : list of dict
         One entry per family: its :class:`FitResult` fields plus ``bic``,
         ``evidence`` (-BIC/2), ``delta_bic`` to the winner and its Monte Carlo
@@ -122,7 +123,8 @@ def fit_families(measurement: Measurement, names: list[str] | None = None, fit_m
     predicted = "apple" if winner["has_vmf_forward_lobe"] else "teardrop"
     agrees = None if shape_class in (None, "unknown") else (shape_class == predicted)
     return FitReport(
-        best={k: winner[k] for k in ("family", "phase", "mean_cosine", "D_C", "C2", "parameters")},
+        best={**{k: winner[k] for k in ("family", "phase", "mean_cosine", "D_C", "C2", "parameters")},
+              "estimate": "optimum"},
         families=entries,
         indistinguishable=_too_close(entries),
         shape_class=shape_class, predicted_shape_class=predicted, shape_agrees=agrees,

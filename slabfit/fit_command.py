@@ -54,7 +54,7 @@ def run(args) -> int:
         Path(args.json).write_text(report.to_json() + "\n")
     best = report.best
     print(f"best: {best['family']}  {best['phase']}  C-bar {best['mean_cosine']:.4f}  "
-          f"D_C {best['D_C']:.4f}  C-bar^2 {best['C2']:.4f}")
+          f"D_C {best['D_C']:.4f}  C-bar^2 {best['C2']:.4f}  ({best.get('estimate', 'optimum')})")
     if "interval95" in best:
         for key in ("mean_cosine", "D_C", "C2"):
             lo68, hi68 = best["interval68"][key]

@@ -117,6 +117,15 @@ def fit_photo(measurement, names: list[str], *, fit_medium: bool = False, photon
 
         post = sample_posterior(measurement, family(fit.family, fit_medium=fit_medium), fit, settings,
                                 progress=posterior_progress)
+        fam = family(fit.family, fit_medium=fit_medium)
+        median_phase = fam.phase([post.median[n] for n in fam.names])
+        # the posterior's median is the estimate, the optimiser's optimum is kept beside it: the
+        # posterior polishes the optimum in several render realisations with 16x the photons
+        # (fitting.posterior), so its median is the better-founded and the intervals centre on it
+        report.best["optimum"] = {k: report.best[k] for k in ("phase", "mean_cosine", "D_C", "C2", "parameters")}
+        report.best.update(estimate="posterior median", phase=median_phase.to_spec(),
+                           parameters={n: post.median[n] for n in fam.names},
+                           **{k: post.median[k] for k in ("mean_cosine", "D_C", "C2")})
         report.best["interval68"] = post.interval68
         report.best["interval95"] = post.interval95
         report.best["posterior"] = {k: getattr(post, k) for k in (

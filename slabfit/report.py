@@ -184,7 +184,10 @@ def write_fit_report(path, measurement, contour_report, fit_report, posterior=No
     parts = [f"<h1>slabfit report: {html.escape(title)}</h1>"]
     parts.append(f"<p>Best fit <b>{html.escape(best['family'])}</b>: <code>{html.escape(best['phase'])}</code>, "
                  f"C&#772; = {best['mean_cosine']:.4f}, D<sub>C</sub> = {best['D_C']:.4f}, "
-                 f"C&#772;&sup2; = {best['C2']:.4f}. Contours: <b>{html.escape(contour_report.shape_class)}</b> "
+                 f"C&#772;&sup2; = {best['C2']:.4f} ({html.escape(best.get('estimate', 'optimum'))}"
+                 + (f"; the optimiser's optimum: <code>{html.escape(best['optimum']['phase'])}</code>"
+                    if "optimum" in best else "")
+                 + f"). Contours: <b>{html.escape(contour_report.shape_class)}</b> "
                  f"(confidence {contour_report.confidence:.2f}); the best family predicts "
                  f"{html.escape(fit_report.predicted_shape_class)}.</p>")
     parts.append("<h2>Input</h2>" + _img(_input_figure(measurement), "input and posterisation"))

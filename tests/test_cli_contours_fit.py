@@ -105,8 +105,15 @@ def test_fit_report_is_one_self_contained_html_file(tmp_path):
 
     out = tmp_path / "fit.html"
     assert main(["fit", str(SAMPLES / "soap_hg.dng"), "--family", "hg", "--photons", "3000",
-                 "--evaluations", "5", "--posterior", "--report", str(out)]) == 0
+                 "--evaluations", "5", "--posterior", "--report", str(out), "--json", str(tmp_path / "fit.json")]) == 0
     text = out.read_text()
+    # with a posterior, the reported estimate is its median (the intervals' centre), the optimum kept
+    best = json.loads((tmp_path / "fit.json").read_text())["best"]
+    assert best["estimate"] == "posterior median" and "optimum" in best
+    assert best["mean_cosine"] == best["posterior"]["median"]["mean_cosine"]
+    assert best["interval68"]["mean_cosine"][0] <= best["mean_cosine"] <= best["interval68"]["mean_cosine"][1]
+    assert best["phase"] == f"hg:{best['parameters']['g']!r}"
+    assert "posterior median" in text
     sections = re.findall(r"<h2>(.*?)</h2>", text)
     for name in ("Input", "Contours", "Best fit", "Families", "Posterior", "Phase functions",
                  "Appearance space", "Timings", "What the forward model skipped"):
