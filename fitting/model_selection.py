@@ -19,7 +19,8 @@ indistinguishable from the winner while its difference is under 10 plus
 twice that error. Families too close to call that way are verified again
 with 4x the photons, with the winner (``REFINE_ROUNDS`` times at most), so
 the verification's photons go where the ranking needs them: a clear winner
-costs one 16x render per family.
+costs one 16x render per family. Likewise only the winner is polished
+(``fitting.optimise``, stage 3) when its renders were too noisy for the data.
 
 The winner's shape class must agree with the contours': a winner with a
 forward vMF lobe predicts "apple", an HG-forward winner "teardrop"; a
@@ -41,7 +42,7 @@ from typing import Callable
 
 from acquisition.measurement import Measurement
 from renderer.phase.families import FAMILIES, family
-from fitting.optimise import FitResult, FitSettings, fit_family, refine_verification
+from fitting.optimise import FitResult, FitSettings, fit_family, polish_fit, refine_verification
 
 __all__ = ["FitReport", "fit_families", "DISTINGUISHABLE_BIC", "REFINE_ROUNDS"]
 
@@ -107,7 +108,7 @@ def fit_families(measurement: Measurement, names: list[str] | None = None, fit_m
             if progress is not None:
                 progress({"family": name, **info})
 
-        results[name] = fit_family(measurement, fam, settings, progress=stage_progress)
+        results[name] = fit_family(measurement, fam, settings, progress=stage_progress, polish=False)
     entries = _ranked(results, families, n_pixels)
     for _ in range(REFINE_ROUNDS):
         close = _too_close(entries)
@@ -119,6 +120,15 @@ def fit_families(measurement: Measurement, names: list[str] | None = None, fit_m
                           "best_log_likelihood": results[name].log_likelihood})
             results[name] = refine_verification(measurement, families[name], results[name])
         entries = _ranked(results, families, n_pixels)
+    # only the answer is polished (fitting.optimise, stage 3)
+    name = entries[0]["family"]
+
+    def polish_progress(info):
+        if progress is not None:
+            progress({"family": name, **info})
+
+    results[name] = polish_fit(measurement, families[name], results[name], settings, progress=polish_progress)
+    entries = _ranked(results, families, n_pixels)
     winner = entries[0]
     predicted = "apple" if winner["has_vmf_forward_lobe"] else "teardrop"
     agrees = None if shape_class in (None, "unknown") else (shape_class == predicted)

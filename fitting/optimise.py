@@ -11,7 +11,17 @@ three stages with a growing photon budget:
 2. **local**: NLopt ``LN_BOBYQA`` from the global optimum, with 4x the
    photons, relative tolerance ``xtol_rel`` on the unit coordinates and at
    most ``local_evaluations`` renders;
-3. **verification**: a fresh render (new seed) with ``VERIFY_PHOTONS_FACTOR``
+3. **polish** (``polish=True``, and for the winner of ``fitting.model_selection``):
+   when a render at the local optimum is much noisier than the data
+   (``POLISH_NOISE_SHARE``), the local search again from there with photons
+   grown 4x until it is not (``POLISH_TARGET_SHARE``; ``POLISH_MAX_GROWTH``
+   times at most). A sharp lobe (wax HG g = 0.9, whose phase function peaks
+   190x above isotropic) makes rare bright spikes in a render, and a search
+   on renders far noisier than the data follows them: wax hg:0.9, g fitted
+   0.876 with the local stage's 120k photons (render variance 40-80x the
+   data's), 0.895-0.898 at 1.92M (2-3x). Only the answer pays for it: the
+   losing families' log-likelihoods are far enough apart without it;
+4. **verification**: a fresh render (new seed) with ``VERIFY_PHOTONS_FACTOR``
    x the photons at the optimum (:func:`verify_fit`); its log-likelihood,
    with the data's variance alone as weights, is the one reported, with its
    Monte Carlo standard error (:meth:`ForwardModel.log_likelihood_stderr`).
@@ -50,7 +60,7 @@ from renderer.slab_scene import Medium, SlabScene
 from renderer.slab_tracer import TracerSettings, render_slab
 
 __all__ = ["FitResult", "FitSettings", "fit_family", "ForwardModel", "verify_fit", "refine_verification",
-           "VERIFY_PHOTONS_FACTOR"]
+           "polish_fit", "VERIFY_PHOTONS_FACTOR"]
 
 _NLOPT_MESSAGES = {
     nlopt.SUCCESS: "success", nlopt.STOPVAL_REACHED: "stopval reached",
@@ -149,6 +159,16 @@ class FitResult:
 #: photon has its own random stream (``renderer.slab_tracer``; ``tests/test_common_random_numbers.py``).
 FIT_TRACER_OVERRIDES = {"deposit_floor": 0.0}
 
+#: Photons of the local stage's renders, in multiples of ``FitSettings.photons``.
+LOCAL_PHOTONS_FACTOR = 4
+#: Polish (module docstring) when the render's variance at the local optimum exceeds this multiple
+#: of the data's (median over the glow, :meth:`ForwardModel.render_noise_share`); the polish's
+#: photons grow 4x until it is at most ``POLISH_TARGET_SHARE``, ``POLISH_MAX_GROWTH`` times at most.
+#: Measured share at 120k / 480k / 1.92M photons: soap hg:0.5 4 / 1 / 0.2 (256 x 256: 10 / 2 / 0.5);
+#: wax hg:0.9 38 / 8 / 1.7; wax vmf:10 31 / 8 / 2.
+POLISH_NOISE_SHARE = 16.0
+POLISH_TARGET_SHARE = 4.0
+POLISH_MAX_GROWTH = 2
 #: Photons of the verification render, in multiples of ``FitSettings.photons``.
 VERIFY_PHOTONS_FACTOR = 16
 
@@ -185,6 +205,17 @@ class ForwardModel:
         fitted = self.family.medium(values)
         sigma_s, sigma_a = fitted if fitted is not None else self.coefficients
         return Medium(sigma_s, sigma_a, self.family.phase(values))
+
+    def render_noise_share(self, render, scale: float) -> float:
+        """Median over the glow of the render's variance over the data's (RAW); 0 for posterised data."""
+        m = self.measurement
+        if m.kind != "raw":
+            return 0.0
+        image, variance = m.cells_from_render(render.radiance, render.stderr**2, render.batch_radiance)
+        glow = m.valid & (image > 0.05 * float(np.max(image)))
+        if not glow.any() or not math.isfinite(scale):
+            return 0.0
+        return float(np.median(scale * scale * variance[glow] / np.maximum(m.variance[glow], 1e-300)))
 
     def log_likelihood_stderr(self, render) -> float:
         """Monte Carlo standard error of an unweighted :meth:`score` (the verification's).
@@ -248,83 +279,117 @@ class ForwardModel:
 
 
 def fit_family(measurement: Measurement, family: Family, settings: FitSettings | None = None,
-               progress: Callable[[dict], None] | None = None) -> FitResult:
+               progress: Callable[[dict], None] | None = None, polish: bool = True) -> FitResult:
     """Best fit of ``family`` to ``measurement`` (module docstring).
 
     Parameters
     ----------
+    polish : bool
+        Run stage 3 when the local stage's renders were too noisy for the data.
     progress : callable, optional
         Called after every render with ``{"stage", "nfev", "best_log_likelihood"}``.
     """
     settings = settings or FitSettings()
     model = ForwardModel(measurement, family)
     started = time.perf_counter()
-    best = {"value": math.inf, "unit": None}
     status = {}
-
-    def objective_for(stage: str, photons: int):
-        model.reset_weights()
-
-        def objective(unit, grad):
-            values = family.from_unit(unit)
-            if not family.feasible(values):
-                return 1e300
-            like, _ = model.score(values, photons, settings.seed)
-            value = -like.log_likelihood
-            if value < best["value"]:
-                best["value"], best["unit"] = value, np.array(unit, dtype=float)
-            if progress is not None:
-                progress({"stage": stage, "nfev": model.renders, "best_log_likelihood": -best["value"]})
-            return float(value)
-        return objective
-
     dim = family.dimension
-    start = np.full(dim, 0.5)
     nlopt.srand(int(settings.seed))  # CRS2's own random numbers: a fit is reproducible
-    # global stage
     glob = nlopt.opt(nlopt.GN_CRS2_LM, dim)
-    glob.set_lower_bounds(np.zeros(dim))
-    glob.set_upper_bounds(np.ones(dim))
-    glob.set_min_objective(objective_for("global", settings.photons))
     glob.set_maxeval(int(settings.global_evaluations))
     glob.set_population(max(10 * (dim + 1) // 2, dim + 2))
     glob.set_local_optimizer(nlopt.opt(nlopt.LN_BOBYQA, dim))
-    try:
-        glob_x = glob.optimize(start)
-        code = glob.last_optimize_result()
-    except (nlopt.RoundoffLimited, RuntimeError) as err:
-        glob_x, code = best["unit"] if best["unit"] is not None else start, nlopt.FAILURE
-        status["global_error"] = str(err)
-    status["global"] = {"code": int(code), "message": _NLOPT_MESSAGES.get(code, str(code))}
-    # local stage, more photons: the previous stage's values are not comparable
-    best["value"], best["unit"] = math.inf, None
+    glob_x, code = _search(model, glob, np.full(dim, 0.5), settings.photons, settings.seed, "global",
+                           status, progress)
     local = nlopt.opt(nlopt.LN_BOBYQA, dim)
-    local.set_lower_bounds(np.zeros(dim))
-    local.set_upper_bounds(np.ones(dim))
-    local.set_min_objective(objective_for("local", 4 * settings.photons))
     local.set_maxeval(int(settings.local_evaluations))
     local.set_xtol_rel(settings.xtol_rel)
     local.set_initial_step(np.full(dim, 0.05))
-    try:
-        x = local.optimize(np.clip(glob_x, 1e-6, 1 - 1e-6))
-        code = local.last_optimize_result()
-    except (nlopt.RoundoffLimited, RuntimeError) as err:
-        x, code = best["unit"] if best["unit"] is not None else glob_x, nlopt.FAILURE
-        status["local_error"] = str(err)
-    status["local"] = {"code": int(code), "message": _NLOPT_MESSAGES.get(code, str(code))}
-    if best["unit"] is not None and local.last_optimum_value() > best["value"]:
-        x = best["unit"]
-    values = family.from_unit(x)
-    phase = family.phase(values)
+    x, code = _search(model, local, glob_x, LOCAL_PHOTONS_FACTOR * settings.photons, settings.seed, "local",
+                      status, progress)
+    phase = family.phase(family.from_unit(x))
     d = describe(phase)
     result = FitResult(
         family=family.name,
-        parameters={n: float(v) for n, v in zip(family.names, values)},
+        parameters={n: float(v) for n, v in zip(family.names, family.from_unit(x))},
         phase=phase.to_spec(), mean_cosine=d.mean_cosine, D_C=d.D_C, C2=d.C2,
         log_likelihood=-math.inf, chi2_per_pixel=math.inf, scale=0.0, nfev=model.renders,
         success=code > 0, status=status, seconds=0.0)
+    if polish:
+        result = _polish(model, result, settings, progress)
     return verify_fit(model, result, VERIFY_PHOTONS_FACTOR * settings.photons, settings.seed + 1000,
                       started=started)
+
+
+def _search(model: ForwardModel, opt, start, photons: int, seed: int, stage: str, status: dict,
+            progress=None):
+    """Run NLopt ``opt`` (unit box) from ``start`` on renders of ``photons`` photons: (unit x, code).
+
+    Every render of the stage has the same seed (common random numbers); the reference weights
+    are reset. The best point seen is returned when NLopt's answer is worse or it fails; the stage's
+    return code and message go into ``status[stage]``.
+    """
+    family = model.family
+    dim = family.dimension
+    model.reset_weights()
+    best = {"value": math.inf, "unit": None}
+
+    def objective(unit, grad):
+        values = family.from_unit(unit)
+        if not family.feasible(values):
+            return 1e300
+        like, _ = model.score(values, photons, seed)
+        value = -like.log_likelihood
+        if value < best["value"]:
+            best["value"], best["unit"] = value, np.array(unit, dtype=float)
+        if progress is not None:
+            progress({"stage": stage, "nfev": model.renders, "best_log_likelihood": -best["value"]})
+        return float(value)
+
+    opt.set_lower_bounds(np.zeros(dim))
+    opt.set_upper_bounds(np.ones(dim))
+    opt.set_min_objective(objective)
+    start = np.clip(np.asarray(start, dtype=float), 1e-6, 1 - 1e-6)
+    try:
+        x = opt.optimize(start)
+        code = opt.last_optimize_result()
+    except (nlopt.RoundoffLimited, RuntimeError) as err:
+        x, code = best["unit"] if best["unit"] is not None else start, nlopt.FAILURE
+        status[f"{stage}_error"] = str(err)
+    status[stage] = {"code": int(code), "message": _NLOPT_MESSAGES.get(code, str(code)), "photons": int(photons)}
+    if best["unit"] is not None and (code == nlopt.FAILURE or opt.last_optimum_value() > best["value"]):
+        x = best["unit"]
+    return np.asarray(x, dtype=float), code
+
+
+def _polish(model: ForwardModel, result: FitResult, settings: FitSettings, progress=None) -> FitResult:
+    """Stage 3 (module docstring): the local search again with photons enough for the data."""
+    family = model.family
+    values = np.array([result.parameters[n] for n in family.names])
+    photons = LOCAL_PHOTONS_FACTOR * settings.photons
+    like, render = model.score(values, photons, settings.seed, weighted=False)
+    share = model.render_noise_share(render, like.scale)
+    status = dict(result.status, polish_share=share)
+    if share <= POLISH_NOISE_SHARE:
+        return replace(result, status=status, nfev=model.renders)
+    for _ in range(POLISH_MAX_GROWTH):
+        if share <= POLISH_TARGET_SHARE:
+            break
+        photons *= 4
+        like, render = model.score(values, photons, settings.seed + 500, weighted=False)
+        share = model.render_noise_share(render, like.scale)
+    status["polish_share"] = share
+    polish = nlopt.opt(nlopt.LN_BOBYQA, family.dimension)
+    polish.set_maxeval(int(settings.local_evaluations))
+    polish.set_xtol_rel(settings.xtol_rel)
+    polish.set_initial_step(np.full(family.dimension, 0.02))
+    x, code = _search(model, polish, family.to_unit(values), photons, settings.seed + 500, "polish", status,
+                      progress)
+    phase = family.phase(family.from_unit(x))
+    d = describe(phase)
+    return replace(result, parameters={n: float(v) for n, v in zip(family.names, family.from_unit(x))},
+                   phase=phase.to_spec(), mean_cosine=d.mean_cosine, D_C=d.D_C, C2=d.C2,
+                   nfev=model.renders, success=bool(result.success and code > 0), status=status)
 
 
 def verify_fit(model: ForwardModel, result: FitResult, photons: int, seed: int,
@@ -360,3 +425,21 @@ def refine_verification(measurement: Measurement, family: Family, result: FitRes
     photons = int(result.status.get("verification_photons", VERIFY_PHOTONS_FACTOR * FitSettings.photons))
     seed = int(result.status.get("verification_seed", 1000)) + 1
     return verify_fit(ForwardModel(measurement, family), result, factor * photons, seed)
+
+
+def polish_fit(measurement: Measurement, family: Family, result: FitResult,
+               settings: FitSettings | None = None, progress: Callable[[dict], None] | None = None) -> FitResult:
+    """Stage 3 and a new verification for a fit made with ``polish=False`` (module docstring).
+
+    ``result`` is returned as it is when its renders were quiet enough already.
+    """
+    settings = settings or FitSettings()
+    model = ForwardModel(measurement, family)
+    t0 = time.perf_counter()
+    polished = _polish(model, replace(result, nfev=0), settings, progress)
+    if "polish" not in polished.status:
+        return replace(result, status=polished.status, nfev=result.nfev + polished.nfev,
+                       seconds=result.seconds + time.perf_counter() - t0)
+    polished = replace(polished, nfev=result.nfev + polished.nfev)
+    verified = verify_fit(model, polished, VERIFY_PHOTONS_FACTOR * settings.photons, settings.seed + 1000)
+    return replace(verified, seconds=result.seconds + time.perf_counter() - t0)

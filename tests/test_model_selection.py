@@ -28,11 +28,16 @@ def stand_in_fits(monkeypatch):
     """fit_family and refine_verification replaced: log-likelihoods from a table; refining
     moves a family to its `refined` value with a quarter of the error."""
     table = {"hg": (-1000.0, 5.0, -1000.0), "vmf": (-1010.0, 5.0, -1030.0), "hg+iso": (-5000.0, 5.0, None)}
-    refined = []
+    refined, polished = [], []
 
-    def fit_family(measurement, fam, settings=None, progress=None):
+    def fit_family(measurement, fam, settings=None, progress=None, polish=True):
+        assert not polish  # only the winner is polished, after the ranking
         value, stderr, _ = table[fam.name]
         return _fake_result(fam.name, value, stderr)
+
+    def polish_fit(measurement, fam, result, settings=None, progress=None):
+        polished.append(fam.name)
+        return result
 
     def refine_verification(measurement, fam, result, factor=4):
         refined.append(fam.name)
@@ -40,14 +45,17 @@ def stand_in_fits(monkeypatch):
 
     monkeypatch.setattr(selection, "fit_family", fit_family)
     monkeypatch.setattr(selection, "refine_verification", refine_verification)
-    return refined
+    monkeypatch.setattr(selection, "polish_fit", polish_fit)
+    return refined, polished
 
 
 def test_only_the_winner_and_families_too_close_to_call_are_verified_again(stand_in_fits):
     measurement = load_measurement(SAMPLES / "soap_hg.dng")
     report = fit_families(measurement, ["hg", "vmf", "hg+iso"])
+    refined, polished = stand_in_fits
     # vmf is 20 BIC behind with an error of 2 * hypot(5, 5) = 14: under 10 + 28, too close
-    assert sorted(stand_in_fits) == ["hg", "vmf"]
+    assert sorted(refined) == ["hg", "vmf"]
+    assert polished == ["hg"]
     # after refinement: 60 behind with an error of 2 * hypot(2.5, 2.5) = 7: told apart
     by_name = {e["family"]: e for e in report.families}
     assert by_name["vmf"]["delta_bic"] == pytest.approx(60.0)
@@ -60,7 +68,8 @@ def test_only_the_winner_and_families_too_close_to_call_are_verified_again(stand
 def test_a_clear_winner_costs_no_second_verification(stand_in_fits):
     measurement = load_measurement(SAMPLES / "soap_hg.dng")
     report = fit_families(measurement, ["hg", "hg+iso"])
-    assert stand_in_fits == []
+    refined, polished = stand_in_fits
+    assert refined == [] and polished == ["hg"]
     assert report.families[1]["delta_bic"] > DISTINGUISHABLE_BIC + 2 * report.families[1]["delta_bic_stderr"]
 
 
