@@ -166,7 +166,7 @@ LOCAL_PHOTONS_FACTOR = 4
 #: photons grow 4x until it is at most ``POLISH_TARGET_SHARE``, ``POLISH_MAX_GROWTH`` times at most.
 #: Measured share at 120k / 480k / 1.92M photons: soap hg:0.5 4 / 1 / 0.2 (256 x 256: 10 / 2 / 0.5);
 #: wax hg:0.9 38 / 8 / 1.7; wax vmf:10 31 / 8 / 2.
-POLISH_NOISE_SHARE = 16.0
+POLISH_NOISE_SHARE = 8.0
 POLISH_TARGET_SHARE = 4.0
 POLISH_MAX_GROWTH = 2
 #: Photons of the verification render, in multiples of ``FitSettings.photons``.
