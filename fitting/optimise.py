@@ -117,7 +117,10 @@ class FitResult:
         Renders made.
     success : bool
     status : dict
-        Per stage: NLopt return code and message.
+        Per stage (``global``, ``local``, ``polish`` when it ran): NLopt's return code and
+        message and the stage's photons; ``polish_share`` (the render's variance over the
+        data's at the local optimum, :meth:`ForwardModel.render_noise_share`, after any
+        polish), ``verification_photons`` and ``verification_seed``.
     seconds : float
     skipped : list of str
         What the forward model skipped (from the verification render).
