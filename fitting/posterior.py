@@ -15,7 +15,8 @@ family's log-likelihood around the optimum):
    independent render realisations (seeds; realisation 0 is the design's)
    by a coordinate-wise polish with least-squares parabolas through
    symmetric stencils (``_profile_optimum``: ``PROFILE_POINTS`` renders over
-   +-``PROFILE_STEP``, halving, ``PROFILE_ITERATIONS`` passes), the first
+   +-``PROFILE_STEP`` in the unit box and in C-bar, halving,
+   ``PROFILE_ITERATIONS`` passes), the first
    after a short BOBYQA run from the fit's optimum, the others from random
    points about the first (``REALISATION_START_SPREAD``: a common start
    would shrink the scatter);
@@ -86,8 +87,14 @@ MC_REALISATIONS = 5
 REALISATION_START_SPREAD = 0.02
 
 #: The coordinate-wise parabola polish of each realisation's optimum (``_profile_optimum``):
-#: initial half-width (unit box), passes over the axes, renders per parabola.
+#: initial half-width (unit box), passes over the axes, renders per parabola. The half-width of
+#: an axis is PROFILE_STEP in C-bar or less (``_profile_steps``): the unit box is uniform in g but
+#: log-uniform in kappa, where 0.025 spans kappa 1.64-2.44 about 2 (C-bar +-0.07), and a parabola
+#: over so skewed a stretch put its vertex off (soap vmf:2 posteriors +0.0015..0.0024 in C-bar,
+#: every single-vMF truth missed by the 95 % interval; the likelihood's own vertices at 480k and
+#: 1.92M photons are within 0.0006 of the truth).
 PROFILE_STEP = 0.025
+PROFILE_STEP_MIN = 0.002
 PROFILE_ITERATIONS = 3
 PROFILE_POINTS = 5
 
@@ -122,6 +129,22 @@ def _refine_optimum(log_l, x0, evaluations: int, step: float) -> np.ndarray:
     except (nlopt.RoundoffLimited, RuntimeError):
         pass  # the best point seen is kept
     return best["x"]
+
+
+def _profile_steps(family: Family, unit) -> np.ndarray:
+    """Per-axis half-widths of the parabola polish: at most ``PROFILE_STEP`` in the unit box and
+    in C-bar (by a central difference of C-bar along the axis), at least ``PROFILE_STEP_MIN``."""
+    unit = np.asarray(unit, dtype=float)
+    steps = np.full(len(unit), PROFILE_STEP)
+    h = 1e-4
+    for i in range(len(unit)):
+        lo, hi = unit.copy(), unit.copy()
+        lo[i], hi[i] = max(unit[i] - h, 1e-6), min(unit[i] + h, 1 - 1e-6)
+        slope = abs(family.phase(family.from_unit(hi)).mean_cosine
+                    - family.phase(family.from_unit(lo)).mean_cosine) / max(hi[i] - lo[i], 1e-12)
+        if slope * PROFILE_STEP > PROFILE_STEP:
+            steps[i] = max(PROFILE_STEP / slope, PROFILE_STEP_MIN)
+    return steps
 
 
 def _profile_optimum(log_l, x0, step, iterations: int, points: int) -> np.ndarray:
@@ -262,15 +285,17 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
     # design's), from the fit's optimum, which was found with fewer photons
     seeds = [settings.seed + 7919 * k for k in range(MC_REALISATIONS)]
     first = _refine_optimum(log_l, x0, REFINE_EVALUATIONS + 5 * dim, 0.02)
-    optima = [_profile_optimum(log_l, first, np.full(dim, PROFILE_STEP), PROFILE_ITERATIONS, PROFILE_POINTS)]
+    steps = _profile_steps(family, first)
+    optima = [_profile_optimum(log_l, first, steps, PROFILE_ITERATIONS, PROFILE_POINTS)]
     rng = np.random.default_rng(seed)
     for k, seed_k in enumerate(seeds[1:], start=1):
         if progress is not None:
             progress({"stage": "realisations", "realisation": k, "of": MC_REALISATIONS})
         # each polish starts at a random point near the first optimum: on a piecewise smooth
         # surface it ends near where it starts, and a common start would shrink the scatter
-        start = np.clip(optima[0] + REALISATION_START_SPREAD * rng.normal(size=dim), 1e-6, 1 - 1e-6)
-        optima.append(_profile_optimum(lambda x, s=seed_k: log_l(x, s), start, np.full(dim, PROFILE_STEP),
+        spread = REALISATION_START_SPREAD * steps / PROFILE_STEP
+        start = np.clip(optima[0] + spread * rng.normal(size=dim), 1e-6, 1 - 1e-6)
+        optima.append(_profile_optimum(lambda x, s=seed_k: log_l(x, s), start, steps,
                                        PROFILE_ITERATIONS, PROFILE_POINTS))
     optima = np.array(optima)
     shift, mc_cov = _forward_model_error(optima)

@@ -79,3 +79,24 @@ def test_profile_polish_finds_the_maximum_of_a_skewed_stepped_function():
     # the maximum stays at 0.4 (the cubic skews its sides); steps of 40 against a curvature of
     # 8e5 leave the vertex within ~0.003
     assert abs(found[0] - 0.4) < 0.004 and abs(found[1] - 0.7) < 0.01, found
+
+
+@pytest.mark.parametrize("name,values", [("vmf", [2.0]), ("vmf", [10.0]), ("hg", [0.5]), ("vmf+hg", [25.0, -0.3, 0.9])])
+def test_profile_stencils_span_at_most_the_profile_step_in_mean_cosine(name, values):
+    # the unit box is log-uniform in kappa: 0.025 there spans kappa 1.64-2.44 about 2 (C-bar +-0.07),
+    # which biased the vMF posteriors; the stencil is narrowed to PROFILE_STEP in C-bar
+    from fitting.posterior import PROFILE_STEP, _profile_steps
+    from renderer.phase.families import family
+
+    fam = family(name)
+    unit = fam.to_unit(values)
+    steps = _profile_steps(fam, unit)
+    assert np.all(steps <= PROFILE_STEP)
+    for i, step in enumerate(steps):
+        lo, hi = unit.copy(), unit.copy()
+        lo[i] -= step
+        hi[i] += step
+        span = abs(fam.phase(fam.from_unit(hi)).mean_cosine - fam.phase(fam.from_unit(lo)).mean_cosine) / 2
+        assert span <= 1.05 * PROFILE_STEP  # 5 %: C-bar is curved across the stencil
+    if name == "vmf" and values == [2.0]:
+        assert steps[0] < 0.5 * PROFILE_STEP
