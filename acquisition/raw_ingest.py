@@ -172,6 +172,12 @@ def estimate_noise_model(signal: np.ndarray, green: np.ndarray, valid: np.ndarra
     return a, b
 
 
+def _saturated(path: Path, fraction: float, where: str) -> AcquisitionError:
+    """The error for a photo too saturated to use: how much of ``where`` and what to do."""
+    return AcquisitionError(f"{path.name}: {100 * fraction:.0f} % of the {where} is saturated; lower the "
+                            "exposure (shorter time, smaller aperture, ND filter) and photograph again")
+
+
 def read_raw(path, sidecar: Sidecar | None = None, dark_frame=None) -> Measurement:
     """Read a RAW photograph and its sidecar into a :class:`Measurement`.
 
@@ -217,9 +223,7 @@ def read_raw(path, sidecar: Sidecar | None = None, dark_frame=None) -> Measureme
         a, b = estimate_noise_model(signal, green_sites, ~invalid_sites)
     except AcquisitionError:
         if saturated.mean() > 0.1:  # no unsaturated patches left to measure the noise in
-            raise AcquisitionError(
-                f"{path.name}: {100 * saturated.mean():.0f} % of the image is saturated; lower the "
-                "exposure (shorter time, smaller aperture, ND filter) and photograph again") from None
+            raise _saturated(path, saturated.mean(), "image") from None
         raise
     outlier = []
     for p in planes:
@@ -246,9 +250,7 @@ def read_raw(path, sidecar: Sidecar | None = None, dark_frame=None) -> Measureme
     glow |= saturated
     saturation_fraction = float(saturated.sum() / max(glow.sum(), 1))
     if glow.any() and saturation_fraction > SATURATION_FRACTION_MAX:
-        raise AcquisitionError(
-            f"{path.name}: {100 * saturation_fraction:.0f} % of the glow is saturated; lower the "
-            "exposure (shorter time, smaller aperture, ND filter) and photograph again")
+        raise _saturated(path, saturation_fraction, "glow")
     pitch = 2.0 * sidecar.camera.pixel_pitch_mm
     entry = None
     if sidecar.camera.entry_px is not None:

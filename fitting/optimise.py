@@ -368,13 +368,14 @@ def _search(model: ForwardModel, opt, start, photons: int, seed: int, stage: str
 def _polish(model: ForwardModel, result: FitResult, settings: FitSettings, progress=None) -> FitResult:
     """Stage 3 (module docstring): the local search again with photons enough for the data."""
     family = model.family
+    renders = model.renders
     values = np.array([result.parameters[n] for n in family.names])
     photons = LOCAL_PHOTONS_FACTOR * settings.photons
     like, render = model.score(values, photons, settings.seed, weighted=False)
     share = model.render_noise_share(render, like.scale)
     status = dict(result.status, polish_share=share)
     if share <= POLISH_NOISE_SHARE:
-        return replace(result, status=status, nfev=model.renders)
+        return replace(result, status=status, nfev=result.nfev + model.renders - renders)
     for _ in range(POLISH_MAX_GROWTH):
         if share <= POLISH_TARGET_SHARE:
             break
@@ -392,12 +393,13 @@ def _polish(model: ForwardModel, result: FitResult, settings: FitSettings, progr
     d = describe(phase)
     return replace(result, parameters={n: float(v) for n, v in zip(family.names, family.from_unit(x))},
                    phase=phase.to_spec(), mean_cosine=d.mean_cosine, D_C=d.D_C, C2=d.C2,
-                   nfev=model.renders, success=bool(result.success and code > 0), status=status)
+                   nfev=result.nfev + model.renders - renders, success=bool(result.success and code > 0),
+                   status=status)
 
 
 def verify_fit(model: ForwardModel, result: FitResult, photons: int, seed: int,
                started: float | None = None) -> FitResult:
-    """``result`` with its log-likelihood from a fresh render of ``photons`` photons (stage 3).
+    """``result`` with its log-likelihood from a fresh render of ``photons`` photons (stage 4).
 
     The render's seed differs from the search's, its weights are the data's variance alone (the
     same for every family: model selection compares these), and the reported
@@ -439,10 +441,7 @@ def polish_fit(measurement: Measurement, family: Family, result: FitResult,
     settings = settings or FitSettings()
     model = ForwardModel(measurement, family)
     t0 = time.perf_counter()
-    polished = _polish(model, replace(result, nfev=0), settings, progress)
-    if "polish" not in polished.status:
-        return replace(result, status=polished.status, nfev=result.nfev + polished.nfev,
-                       seconds=result.seconds + time.perf_counter() - t0)
-    polished = replace(polished, nfev=result.nfev + polished.nfev)
-    verified = verify_fit(model, polished, VERIFY_PHOTONS_FACTOR * settings.photons, settings.seed + 1000)
-    return replace(verified, seconds=result.seconds + time.perf_counter() - t0)
+    polished = _polish(model, result, settings, progress)
+    if "polish" in polished.status:
+        polished = verify_fit(model, polished, VERIFY_PHOTONS_FACTOR * settings.photons, settings.seed + 1000)
+    return replace(polished, seconds=result.seconds + time.perf_counter() - t0)

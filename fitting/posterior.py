@@ -142,7 +142,7 @@ def _profile_steps(family: Family, unit) -> np.ndarray:
         lo[i], hi[i] = max(unit[i] - h, 1e-6), min(unit[i] + h, 1 - 1e-6)
         slope = abs(family.phase(family.from_unit(hi)).mean_cosine
                     - family.phase(family.from_unit(lo)).mean_cosine) / max(hi[i] - lo[i], 1e-12)
-        if slope * PROFILE_STEP > PROFILE_STEP:
+        if slope > 1.0:  # C-bar moves faster than the unit coordinate: narrow the stencil
             steps[i] = max(PROFILE_STEP / slope, PROFILE_STEP_MIN)
     return steps
 

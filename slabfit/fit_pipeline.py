@@ -115,9 +115,8 @@ def fit_photo(measurement, names: list[str], *, fit_medium: bool = False, photon
             step = info.get("nfev", info.get("steps", ""))
             emit({"stage": "posterior", **info, "message": f"posterior {info['stage']} {step}"})
 
-        post = sample_posterior(measurement, family(fit.family, fit_medium=fit_medium), fit, settings,
-                                progress=posterior_progress)
         fam = family(fit.family, fit_medium=fit_medium)
+        post = sample_posterior(measurement, fam, fit, settings, progress=posterior_progress)
         median_phase = fam.phase([post.median[n] for n in fam.names])
         # the posterior's median is the estimate, the optimiser's optimum is kept beside it: the
         # posterior polishes the optimum in several render realisations with 16x the photons
