@@ -22,7 +22,13 @@ confidence is a logistic function of the margin in units of
 ``DIMPLE_SCALE``. A measurement is an apple when at least two of its
 reliable contours (not cut by the border, well above the noise) are: its
 score is the second-largest dimple depth, so one contour bent by noise
-cannot make an apple. Both constants were calibrated on synthetic
+cannot make an apple. The contours decide only when the image's *back trough* is not known
+(:func:`back_trough`, which decides whenever it is computed, as
+``slabfit contours`` does): just behind the entry point, the profile across
+the axis, averaged over windows along the beam and over both sides of it,
+dips on the axis when the light wraps round the entry point, significantly
+(in units of its own noise) and by more than ``TROUGH_THRESHOLD`` of the
+axis intensity. Both rules' constants were calibrated on synthetic
 renders of known families (``acquisition/shape_calibration.py``; the
 measured accuracy is in ``acquisition/data/shape_calibration.json`` and the
 README).
@@ -170,9 +176,54 @@ def measurement_score(shapes: list[ContourShape]) -> float:
     return depths[1] if len(depths) > 1 else (depths[0] if depths else float("nan"))
 
 
+#: Behind the entry point, the trough is looked for between these distances (mm) ...
+TROUGH_BACK_MM = (0.2, 1.5)
+#: ... averaged over windows this long (mm) along the travel line ...
+TROUGH_WINDOW_MM = 0.4
+#: ... and up to this far across the axis (mm).
+TROUGH_ACROSS_MM = 5.0
+#: A trough counts when its depth is this many of its standard deviations ...
+TROUGH_SIGMAS = 4.0
+#: ... and the axis intensity under it this many of its own (the relative depth is then good to 20 %).
+AXIS_SIGMAS = 5.0
+
+
+def _bilinear_weights(shape, x, y, weight):
+    """The image whose inner product with any image is ``sum(weight * bilinear(image, x, y))``.
+
+    The adjoint of bilinear sampling (border: nearest), so the variance of a
+    linear functional of a noisy image follows from the pixel variances.
+    """
+    rows, cols = shape
+    x = np.clip(np.asarray(x, float), 0.0, cols - 1.0)
+    y = np.clip(np.asarray(y, float), 0.0, rows - 1.0)
+    x0 = np.minimum(np.floor(x).astype(int), cols - 2)
+    y0 = np.minimum(np.floor(y).astype(int), rows - 2)
+    fx, fy = x - x0, y - y0
+    out = np.zeros(shape)
+    for dy, wy in ((0, 1.0 - fy), (1, fy)):
+        for dx, wx in ((0, 1.0 - fx), (1, fx)):
+            np.add.at(out, (y0 + dy, x0 + dx), weight * wy * wx)
+    return out
+
+
 def back_trough(image: np.ndarray, registration, pixel_pitch_mm: float, variance=None, valid=None,
                 banded: bool = False) -> float:
     """Depth of the trough on the axis just behind the entry point (module docstring).
+
+    RAW: the image, smoothed by a Gaussian of 1 px, is averaged over the band
+    ``TROUGH_BACK_MM`` behind the entry point and over the two mirror sides
+    of the travel line, giving one profile across the axis; the trough is its
+    maximum less its value on the axis, relative to the axis value. Its
+    standard deviation is exact for independent pixel noise (the profile is
+    a linear functional of the image: :func:`_bilinear_weights`), and the
+    trough counts when it is ``TROUGH_SIGMAS`` of them deep and the axis
+    ``AXIS_SIGMAS`` of its own above zero. Averaging over the band, not
+    taking the deepest of many profiles, keeps the noise of one spot from
+    making an apple: per-profile 4-sigma troughs appeared on 2 of 40
+    teardrop renders of 600k photons, on none of the averaged profiles,
+    while every apple render's averaged trough was at 4.5 sigma or more
+    (``acquisition/shape_calibration.py``).
 
     Parameters
     ----------
@@ -184,50 +235,63 @@ def back_trough(image: np.ndarray, registration, pixel_pitch_mm: float, variance
         Noise variance of ``image`` (RAW); without it every trough counts.
     valid : ndarray of bool, optional
     banded : bool
-        ``image`` holds band indices: the depth is in bands, no smoothing.
+        ``image`` holds band indices: the depth is the largest in bands over
+        the profiles of the band (no smoothing, no averaging: a posterised
+        image has no noise left to average).
 
     Returns
     -------
     float
-        The largest significant relative depth (bands for banded input); 0
-        when the axis is highest everywhere.
+        The relative depth (bands for banded input); 0 when the axis is
+        highest or the trough is not significant.
     """
     from scipy import ndimage
 
-    from acquisition.contours import mirror_average
     from acquisition.masking import fill_invalid
 
     img = np.asarray(image, dtype=np.float64)
     if valid is not None:
         img = fill_invalid(img, valid)
-    smooth = img if banded else ndimage.gaussian_filter(img, 1.0)
-    smooth = mirror_average(smooth, registration)
-    noise = None
-    if variance is not None and not banded:
-        noise = np.sqrt(ndimage.gaussian_filter(np.asarray(variance, float), 1.0) / (8.0 * math.pi))
     ex, ey = registration.entry_px
     tx, ty = registration.travel_direction_px
     step = 0.5
-    across = np.arange(0.0, 3.0 / pixel_pitch_mm + step, step)
+    across = np.arange(0.0, TROUGH_ACROSS_MM / pixel_pitch_mm + step, step)
+    backs = np.arange(TROUGH_BACK_MM[0] / pixel_pitch_mm, TROUGH_BACK_MM[1] / pixel_pitch_mm + step, step)
+    b, a = backs[:, None], across[None, :]
+    sides = [(ex - b * tx - side * a * ty, ey - b * ty + side * a * tx) for side in (1.0, -1.0)]
+    if banded:
+        prof = np.mean([ndimage.map_coordinates(img, [y.ravel(), x.ravel()], order=0, mode="nearest")
+                        .reshape(x.shape) for x, y in sides], axis=0)
+        return float(max(0.0, (prof.max(axis=1) - prof[:, 0]).max()))
+    smooth = ndimage.gaussian_filter(img, 1.0)
+    samples = np.mean([ndimage.map_coordinates(smooth, [y.ravel(), x.ravel()], order=1, mode="nearest")
+                       .reshape(x.shape) for x, y in sides], axis=0)
+    var = None if variance is None else np.asarray(variance, dtype=np.float64)
+    if var is not None and valid is not None:
+        var = np.where(valid, var, 0.0)
+    width = max(int(round(TROUGH_WINDOW_MM / pixel_pitch_mm / step)), 1)
     best = 0.0
-    for back in np.arange(0.2 / pixel_pitch_mm, 1.5 / pixel_pitch_mm + step, step):
-        x = ex - back * tx - across * ty
-        y = ey - back * ty + across * tx
-        coords = [y, x]
-        order = 0 if banded else 1
-        prof = ndimage.map_coordinates(smooth, coords, order=order, mode="nearest")
+    for start in range(0, max(len(backs) - width, 0) + 1, max(width // 2, 1)):
+        rows = slice(start, start + width)
+        prof = samples[rows].mean(axis=0)
         k = int(np.argmax(prof))
         depth = prof[k] - prof[0]
-        if depth <= 0:
+        if depth <= 0.0 or prof[0] <= 0.0:
             continue
-        if banded:
-            best = max(best, float(depth))
-            continue
-        if noise is not None:
-            sd = ndimage.map_coordinates(noise, coords, order=1, mode="nearest")
-            if depth < 4.0 * math.hypot(sd[0], sd[k]) or prof[0] < 20.0 * sd[0]:
+        if var is not None:
+            n = 2 * (rows.stop - rows.start)
+
+            def functional(column):
+                w = sum(_bilinear_weights(img.shape, x[rows, column], y[rows, column], 1.0 / n)
+                        for x, y in sides)
+                return ndimage.gaussian_filter(w, 1.0)
+
+            axis = functional(0)
+            sd_depth = math.sqrt(float(np.sum((functional(k) - axis) ** 2 * var)))
+            sd_axis = math.sqrt(float(np.sum(axis**2 * var)))
+            if depth < TROUGH_SIGMAS * sd_depth or prof[0] < AXIS_SIGMAS * sd_axis:
                 continue
-        best = max(best, float(depth / max(prof[0], 1e-300)))
+        best = max(best, float(depth / prof[0]))
     return best
 
 

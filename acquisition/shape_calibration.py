@@ -53,6 +53,8 @@ APPLE = ["vmf:2", "vmf:3", "vmf:5", "vmf:8", "vmf:12", "0.9*vmf:5+0.1*hg:-0.3",
 OUTPUT = Path(__file__).with_name("data") / "shape_calibration.json"
 #: The reference render that labels a case has this many times the calibration photons.
 REFERENCE_FACTOR = 16
+#: The reference render's seed is the case's plus this (its photons are then not the case's).
+REFERENCE_SEED = 1000
 #: A reference back trough at least this deep (relative to the axis intensity) is an apple.
 VISIBLE_TROUGH = 0.01
 
@@ -69,19 +71,19 @@ def measure(radiance, stderr, scene: SlabScene, registration: Registration):
     return measurement_score(shapes), trough, contours
 
 
-def run(photons: int, shape: tuple[int, int], seed: int = 1) -> dict:
+def run(photons: int, shape: tuple[int, int], seeds: tuple[int, ...] = (1, 2)) -> dict:
     scene = SlabScene(image_shape=shape, pixel_pitch_mm=0.1)
     truth = Registration(scene.entry_px, 0.0, scene.travel_direction_px, 0.0, "truth")
     cases = []
     for medium_name, (s, a) in MEDIA.items():
         for family_label, specs in (("teardrop", TEARDROP), ("apple", APPLE)):
-            for spec in specs:
+            for spec, seed in ((spec, seed) for spec in specs for seed in seeds):
                 started = time.perf_counter()
                 medium = Medium(s, a, parse_phase(spec))
                 render = render_slab(scene, medium, TracerSettings(photons=photons, seed=seed))
                 dimple, trough, _ = measure(render.radiance, render.stderr, scene, truth)
                 reference = render_slab(scene, medium, TracerSettings(photons=REFERENCE_FACTOR * photons,
-                                                                      seed=seed + 1))
+                                                                      seed=seed + REFERENCE_SEED))
                 reference_dimple, reference_trough, _ = measure(reference.radiance, reference.stderr, scene,
                                                                 truth)
                 label = "apple" if reference_trough >= VISIBLE_TROUGH else "teardrop"
@@ -94,18 +96,18 @@ def run(photons: int, shape: tuple[int, int], seed: int = 1) -> dict:
                 except ValueError as err:
                     entry_error = angle_error = entry_sigma = float("nan")
                     print(f"  registration failed: {err}")
-                cases.append({"medium": medium_name, "phase": spec, "label": label,
+                cases.append({"medium": medium_name, "phase": spec, "seed": seed, "label": label,
                               "family_label": family_label, "reference_back_trough": reference_trough,
                               "reference_dimple_depth": reference_dimple,
                               "dimple_depth": dimple, "back_trough": trough,
                               "entry_error_px": entry_error,
                               "entry_sigma_px": entry_sigma, "direction_error_deg": angle_error,
                               "seconds": time.perf_counter() - started})
-                print(f"{medium_name:5s} {spec:26s} {label:8s} (reference trough {reference_trough:.4f}) "
+                print(f"{medium_name:5s} {spec:26s} s{seed} {label:8s} (reference trough {reference_trough:.4f}) "
                       f"dimple {dimple:.4f} trough {trough:.4f} "
                       f"entry err {entry_error:.2f} px (sigma {entry_sigma:.2f}) dir err {angle_error:.2f} deg")
-    return {"photons": photons, "reference_photons": REFERENCE_FACTOR * photons, "image_shape": list(shape),
-            "pixel_pitch_mm": 0.1, "visible_trough": VISIBLE_TROUGH, "cases": cases}
+    return {"photons": photons, "seeds": list(seeds), "reference_photons": REFERENCE_FACTOR * photons,
+            "image_shape": list(shape), "pixel_pitch_mm": 0.1, "visible_trough": VISIBLE_TROUGH, "cases": cases}
 
 
 def family_apple_rate(cases: list[dict]) -> dict:

@@ -92,6 +92,69 @@ def test_back_trough_finds_the_apple_and_not_the_egg():
     assert back_trough(banded, REG, 0.1, banded=True) >= 1.0
 
 
+def test_trough_weights_are_the_adjoint_of_bilinear_sampling(rng):
+    # the trough's standard deviation rests on this: the profile is sum(w * bilinear(image, x, y)),
+    # so it is <W, image> with W from _bilinear_weights, and its variance sum(W^2 var)
+    from scipy import ndimage
+
+    from acquisition.shape import _bilinear_weights
+
+    image = rng.normal(size=(40, 50))
+    x, y = rng.uniform(-2.0, 52.0, 30), rng.uniform(-2.0, 42.0, 30)  # some beyond the border
+    weight = rng.normal(size=30)
+    sampled = ndimage.map_coordinates(image, [y, x], order=1, mode="nearest")
+    assert np.sum(_bilinear_weights(image.shape, x, y, weight) * image) == pytest.approx(
+        np.sum(weight * sampled), rel=1e-12)
+
+
+def test_noise_alone_rarely_makes_a_trough_at_its_stated_variance(rng):
+    # a flat glow has no trough: every one found is noise. At 4 sigma of the (exact) standard
+    # deviation of the averaged profiles, 1.5 % of 200 realisations had one (the most of ~100
+    # correlated across-samples and windows); with the variance understated 4x (the gate at
+    # 2 sigma) 51 %: the gate is at the scale of the noise, not far above it
+    from acquisition.shape import back_trough
+
+    flat, sd = np.ones((128, 128)), 0.1
+    images = [flat + rng.normal(0.0, sd, flat.shape) for _ in range(200)]
+    stated = np.mean([back_trough(im, REG, 0.1, np.full(flat.shape, sd**2)) > 0 for im in images])
+    understated = np.mean([back_trough(im, REG, 0.1, np.full(flat.shape, sd**2 / 4)) > 0
+                           for im in images[:50]])
+    assert stated <= 0.05
+    assert understated >= 0.3
+
+
+def _soap_render(spec, seed, photons=600_000):
+    from renderer.phase import parse_phase
+    from renderer.slab_scene import Medium, SlabScene
+    from renderer.slab_tracer import TracerSettings, render_slab
+
+    scene = SlabScene(image_shape=(128, 128), pixel_pitch_mm=0.1)
+    truth = Registration(scene.entry_px, 0.0, scene.travel_direction_px, 0.0, "truth")
+    medium = Medium(0.99, 0.01, parse_phase(spec))
+    render = render_slab(scene, medium, TracerSettings(photons=photons, seed=seed))
+    return render, truth
+
+
+def test_one_noisy_spot_behind_the_entry_does_not_make_an_apple():
+    # soap hg:0.8, seed 3: the deepest of the 27 single profiles (1.15 mm back, 0.85 mm across)
+    # had a 4.1-sigma trough of 21 %, an apple by the former rule; averaged over 0.4 mm windows
+    # the profile peaks on the axis, as its 16x reference does
+    from acquisition.shape import back_trough
+
+    render, truth = _soap_render("hg:0.8", seed=3)
+    assert back_trough(render.radiance, truth, 0.1, render.stderr**2) == 0.0
+
+
+def test_a_strongly_forward_lobe_with_a_dim_entry_is_an_apple():
+    # soap vmf:12: the light behind the entry is 0.1 of the peak and at 600k photons only ~11
+    # sigma per profile point; the former 20-sigma gate on the axis missed it (a trough of 0.7
+    # in the reference). The light wraps round wide: the trough's rim is 3-6 mm off the axis
+    from acquisition.shape import back_trough
+
+    render, truth = _soap_render("vmf:12", seed=1)
+    assert back_trough(render.radiance, truth, 0.1, render.stderr**2) > 0.3
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("spec", ["hg:0.5", "vmf:5", "0.9*vmf:5+0.1*hg:-0.3"])
 def test_shape_class_of_a_render_is_that_of_its_low_noise_reference(spec):
