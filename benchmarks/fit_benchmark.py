@@ -132,7 +132,8 @@ def coverage(folder: Path, cases: int, photons: int = FitSettings.photons,
         t = parse_phase(spec)
         row = {"medium": medium, "truth": spec, "family": fam.name, "seconds": seconds, "converged": post.converged,
                "load": _load(), "photons": photons, "evaluations": evaluations,
-               "forward_model_sigma": post.forward_model_sigma}
+               "forward_model_sigma": post.forward_model_sigma, "noise_inflation": post.noise_inflation,
+               "residual_correlation": post.residual_correlation}
         for key, value in (("mean_cosine", t.mean_cosine), ("D_C", t.D_C)):
             lo, hi = post.interval95[key]
             row[f"{key}_interval95"] = [lo, hi]
@@ -183,12 +184,15 @@ def write(results: dict) -> None:
                   f"and the true D_C in {d_ok} ({d_ok / len(cov):.0%}) (goal >= 90 %); posterior seconds median "
                   f"{_median(cov, 'seconds'):.0f} (goal under 300); fits at {cov[0].get('photons', 10_000):,} photons "
                   f"and {cov[0].get('evaluations', 20)} evaluations per stage, the posterior's renders at 16x.", "",
-                  "| truth | medium | C-bar 95 % | covered | D_C 95 % | covered | s |", "|---|---|---|---|---|---|---:|"]
+                  "Inflation: the residuals' block-sum excess by which the posterior's log-likelihood was "
+                  "divided (`fitting.likelihood.residual_correlation`: the largest block-sum ratio, at least 1).", "",
+                  "| truth | medium | C-bar 95 % | covered | D_C 95 % | covered | inflation | s |",
+                  "|---|---|---|---|---|---|---:|---:|"]
         for r in cov:
             lines.append(f"| `{r['truth']}` | {r['medium']} | [{r['mean_cosine_interval95'][0]:.4f}, "
                          f"{r['mean_cosine_interval95'][1]:.4f}] | {r['mean_cosine_covered']} | "
                          f"[{r['D_C_interval95'][0]:.4f}, {r['D_C_interval95'][1]:.4f}] | {r['D_C_covered']} | "
-                         f"{r['seconds']:.0f} |")
+                         f"{r.get('noise_inflation', 1.0):.2f} | {r['seconds']:.0f} |")
     (RESULTS / "fit.md").write_text("\n".join(lines) + "\n")
     import matplotlib
 

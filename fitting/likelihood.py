@@ -47,7 +47,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import optimize, special
 
-__all__ = ["LikelihoodResult", "raw_log_likelihood", "posterised_log_likelihood", "LOG_JITTER"]
+__all__ = ["LikelihoodResult", "raw_log_likelihood", "posterised_log_likelihood", "LOG_JITTER",
+           "ResidualCorrelation", "residual_correlation", "CORRELATION_BLOCKS_PX"]
 
 #: Noise of log intensity at a band boundary beyond the render's (camera noise, quantisation).
 LOG_JITTER = 0.05
@@ -186,3 +187,93 @@ def posterised_log_likelihood(band, valid, model, model_variance=None,
     if not math.isfinite(log_l):
         log_l = _IMPOSSIBLE
     return LikelihoodResult(log_l, math.exp(-offset), -2.0 * log_l, int(use.sum()), (offset, step))
+
+
+#: Block sizes (pixels) over which :func:`residual_correlation` compares residual sums with the noise.
+CORRELATION_BLOCKS_PX = (2, 4)
+
+
+@dataclass(frozen=True)
+class ResidualCorrelation:
+    """How much more the residuals vary over blocks than independent pixels would (RAW).
+
+    Attributes
+    ----------
+    inflation : float
+        >= 1: the factor by which the likelihood overstates the information in
+        the data (its log is divided by it for a posterior): the largest ratio,
+        1 when none exceeds 1.
+    ratios, stderrs : dict
+        By block size (pixels): the ratio and its standard error.
+    blocks : dict
+        By block size: the blocks used (all pixels valid).
+    """
+
+    inflation: float
+    ratios: dict
+    stderrs: dict
+    blocks: dict
+
+
+def residual_correlation(data, data_variance, valid, model, scale: float, model_batches=None,
+                         block_px=CORRELATION_BLOCKS_PX) -> ResidualCorrelation:
+    """Block-sum excess of the residuals d - s m over their independent-pixel variance.
+
+    The likelihood treats the pixels' noise as independent. Where residuals are
+    correlated, by noise that is (a synthetic truth's own Monte Carlo noise:
+    one photon path lights many pixels) or by a systematic misfit, the sum of
+    the residuals over a k x k block varies more than the sum of its
+    variances, and the likelihood's curvature overstates what the data say by
+    about that ratio (the effective number of independent pixels is n / R).
+    With ``B_b`` the residual sum over block b, ``V_b`` its data variance and
+    ``U_b`` the render's own block-sum variance (from the spread of the
+    render's batches, ``model_batches``, scaled by s^2: a render's errors are
+    correlated too, and they are the forward model's, not the data's),
+
+        R_k = sum_b (B_b^2 - U_b) / sum_b V_b,
+
+    over the blocks whose pixels are all valid, with the ratio estimator's
+    standard error ``sqrt(sum_b (B_b^2 - U_b - R_k V_b)^2) / sum_b V_b`` (from
+    the blocks' own scatter, so the noise of the render term counts too).
+    ``inflation`` is the largest R_k, and at least 1: the point estimates,
+    not only the significant ones (a gate at 2 standard errors left the
+    posterior at the independent-pixel precision for residuals measured 1.9
+    +- 0.6 and 14 +- 6 times too variable, and both of those posteriors
+    missed their truth), so on independent noise it is slightly
+    conservative (1.06 on average over 20 white-noise images: intervals 3 % wider).
+    """
+    d = np.asarray(data, dtype=np.float64)
+    v = np.asarray(data_variance, dtype=np.float64)
+    m = np.asarray(model, dtype=np.float64)
+    use = np.asarray(valid, bool) & np.isfinite(d) & np.isfinite(m) & np.isfinite(v) & (v > 0)
+    residual = np.where(use, d - scale * m, 0.0)
+    batches = None if model_batches is None else np.asarray(model_batches, dtype=np.float64) * scale
+    ratios, stderrs, counts = {}, {}, {}
+    inflation = 1.0
+    for k in block_px:
+        rows, cols = (d.shape[0] // k) * k, (d.shape[1] // k) * k
+        if rows == 0 or cols == 0:
+            continue
+
+        def block_sums(a):
+            return a[..., :rows, :cols].reshape(*a.shape[:-2], rows // k, k, cols // k, k).sum(axis=(-3, -1))
+
+        full = block_sums(use.astype(float)) == k * k
+        if full.sum() < 8:
+            continue
+        b = block_sums(residual)[full]
+        var = block_sums(np.where(use, v, 0.0))[full]
+        render = 0.0
+        if batches is not None and batches.shape[0] > 1:
+            sums = block_sums(np.where(use, batches, 0.0))[:, full]
+            render = sums.var(axis=0, ddof=1) / batches.shape[0]
+        total = float(np.sum(var))
+        if not total > 0:
+            continue
+        excess = b * b - render
+        ratio = float(np.sum(excess)) / total
+        se = math.sqrt(float(np.sum((excess - ratio * var) ** 2))) / total
+        ratios[k], stderrs[k], counts[k] = ratio, se, int(full.sum())
+        if math.isfinite(ratio):
+            inflation = max(inflation, ratio)
+    return ResidualCorrelation(float(inflation), ratios, stderrs, counts)

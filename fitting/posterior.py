@@ -28,7 +28,13 @@ family's log-likelihood around the optimum):
    enough to hold the 95 % region many times over), and at least 3x the
    scatter of the realisations' optima, within [0.002, 0.5].
    Every design render uses the same photons (``DESIGN_PHOTONS_FACTOR`` x
-   the fit's) and seed (common random numbers), so the sampled surface is smooth;
+   the fit's) and seed (common random numbers), so the sampled surface is smooth.
+   The residuals of the render at the optimum are summed over 2x2 and 4x4
+   blocks: where they vary more than the noise model's independent pixels
+   allow (``fitting.likelihood.residual_correlation``: correlated noise, or a
+   systematic misfit), the log-likelihood is divided by that excess (the
+   effective number of independent pixels is n / R), so the intervals widen
+   by its square root rather than claim the precision of independent pixels;
 2. **surrogate**: a thin-plate-spline RBF with a quadratic polynomial
    (``scipy.interpolate.RBFInterpolator``, light smoothing) through the
    design values; outside the design box the log-posterior is -inf, and if
@@ -72,6 +78,8 @@ from scipy.stats import qmc
 
 from acquisition.measurement import Measurement
 from renderer.phase.families import Family
+from fitting.entry_point import bilinear_shift
+from fitting.likelihood import ResidualCorrelation, residual_correlation
 from fitting.optimise import FitResult, FitSettings, ForwardModel
 
 __all__ = ["Posterior", "sample_posterior", "BOX_LOG_L_DROP"]
@@ -100,6 +108,9 @@ PROFILE_POINTS = 5
 
 #: Photons of a posterior design render, in units of ``FitSettings.photons``.
 DESIGN_PHOTONS_FACTOR = 16
+
+#: The render whose residuals measure their correlation has this many times the design's photons.
+CORRELATION_PHOTONS_FACTOR = 4
 
 
 #: Renders of the first realisation's short BOBYQA run from the fit's optimum (plus 5 per dimension).
@@ -234,6 +245,12 @@ class Posterior:
     forward_model_sigma : dict
         By parameter: the standard deviation (unit box) of one render
         realisation's optimum (step 4).
+    noise_inflation : float
+        The residual correlation's inflation (step 1; 1: none significant),
+        by which the log-likelihood was divided.
+    residual_correlation : dict
+        By block size (pixels, as text): ``ratio``, ``stderr``, ``blocks``
+        (``fitting.likelihood.residual_correlation``).
     """
 
     family: str
@@ -251,6 +268,8 @@ class Posterior:
     seconds: float
     notes: list = field(default_factory=list)
     forward_model_sigma: dict = field(default_factory=dict)
+    noise_inflation: float = 1.0
+    residual_correlation: dict = field(default_factory=dict)
 
     def to_json(self) -> str:
         return json.dumps(asdict(self))
@@ -258,6 +277,33 @@ class Posterior:
     @classmethod
     def from_json(cls, text: str) -> "Posterior":
         return cls(**json.loads(text))
+
+
+def _optimum_and_correlation(model: ForwardModel, values, photons: int, seed: int):
+    """(log-likelihood, inflation, ResidualCorrelation) of a render at ``values`` (step 1).
+
+    The log-likelihood is the design render's (same photons and seed). The residuals are those
+    of a fresh render with ``CORRELATION_PHOTONS_FACTOR`` x the photons, with its profiled scale
+    and entry shift, compared over blocks with the data's
+    variance, net of the render's own block-sum variance from its batches
+    (``fitting.likelihood.residual_correlation``). Posterised input: no inflation.
+    """
+    like, _ = model.score(values, photons, seed)
+    m = model.measurement
+    if m.kind != "raw" or not like.log_likelihood > -1e299:
+        return like.log_likelihood, 1.0, ResidualCorrelation(1.0, {}, {}, {})
+    design_log_l = like.log_likelihood
+    # the residuals from a render with CORRELATION_PHOTONS_FACTOR x the photons (a new seed): the
+    # render's block-sum variance is subtracted, and the less of it there is, the less noise that adds
+    like, render = model.score(values, CORRELATION_PHOTONS_FACTOR * photons, seed + 3001, weighted=False)
+    image, _ = m.cells_from_render(render.radiance)
+    batches = np.array([m.cells_from_render(b)[0] for b in render.batch_radiance])
+    dx, dy = like.nuisance[-2:] if len(like.nuisance) >= 3 else (0.0, 0.0)
+    if dx or dy:
+        image = bilinear_shift(image, dx, dy)
+        batches = np.array([bilinear_shift(b, dx, dy) for b in batches])
+    correlation = residual_correlation(m.signal, m.variance, m.valid, image, like.scale, batches)
+    return design_log_l, correlation.inflation, correlation
 
 
 def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
@@ -302,8 +348,12 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
     mc_sigma = np.sqrt(np.diag(mc_cov))
     x0 = optima[0]
 
-    # 1. axis curvature -> box scale
-    f0 = log_l(x0)
+    # 1. axis curvature -> box scale; at the optimum, the residuals' correlation (RAW)
+    f0, inflation, correlation = _optimum_and_correlation(model, family.from_unit(x0), photons, settings.seed)
+    if inflation > 1.0:
+        notes.append(f"residuals correlated beyond the noise model (block-sum excess "
+                     + ", ".join(f"{k}x{k} px {r:.2f}" for k, r in correlation.ratios.items())
+                     + f"): the log-likelihood is divided by {inflation:.2f}")
     delta = 0.02
     scale = np.empty(dim)
     design_x, design_y = [x0], [f0]
@@ -337,7 +387,7 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
             if np.any(x <= box_lo) or np.any(x >= box_hi):
                 return -np.inf
             value = float(surrogate(((x - box_lo) / span)[None, :])[0])
-            return value - best if math.isfinite(value) else -np.inf
+            return (value - best) / inflation if math.isfinite(value) else -np.inf
 
         walkers = 4 * dim + 8
         start = x0 + 0.01 * scale * rng.normal(size=(walkers, dim))
@@ -403,6 +453,9 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
         acceptance=float(np.mean(sampler.acceptance_fraction)),
         effective_samples=float(walkers * steps / max(float(np.max(tau)), 1.0)),
         converged=bool(converged), design_renders=model.renders,
-        surrogate_log_likelihood=float(log_prob(median_x) + best),
+        surrogate_log_likelihood=float(inflation * log_prob(median_x) + best),
         verified_log_likelihood=float(like.log_likelihood),
-        seconds=time.perf_counter() - started, notes=notes, forward_model_sigma=forward_model_sigma)
+        seconds=time.perf_counter() - started, notes=notes, forward_model_sigma=forward_model_sigma,
+        noise_inflation=float(inflation),
+        residual_correlation={str(k): {"ratio": correlation.ratios[k], "stderr": correlation.stderrs[k],
+                                       "blocks": correlation.blocks[k]} for k in correlation.ratios})

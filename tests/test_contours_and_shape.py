@@ -156,12 +156,13 @@ def test_a_strongly_forward_lobe_with_a_dim_entry_is_an_apple():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("spec", ["hg:0.5", "vmf:5", "0.9*vmf:5+0.1*hg:-0.3"])
+@pytest.mark.parametrize("spec", ["hg:0.5", "vmf:5", "vmf:12", "0.9*vmf:5+0.1*hg:-0.3"])
 def test_shape_class_of_a_render_is_that_of_its_low_noise_reference(spec):
     # the calibration's labels (acquisition/shape_calibration.py): a render of 600k photons is
     # classified as its 16x-photon reference glow looks (a back trough of 1 % or more: apple);
-    # vmf:5 in soap is an apple, the same lobe with a tenth of backward HG a teardrop
-    from acquisition.shape_calibration import REFERENCE_FACTOR, VISIBLE_TROUGH, measure
+    # vmf:5 in soap is an apple, the same lobe with a tenth of backward HG a teardrop; vmf:12, whose
+    # dim entry region the former rule's axis gate missed, an apple
+    from acquisition.shape_calibration import REFERENCE_FACTOR, REFERENCE_SEED, VISIBLE_TROUGH, measure
     from renderer.phase import parse_phase
     from renderer.slab_scene import Medium, SlabScene
     from renderer.slab_tracer import TracerSettings, render_slab
@@ -169,9 +170,10 @@ def test_shape_class_of_a_render_is_that_of_its_low_noise_reference(spec):
     scene = SlabScene(image_shape=(128, 128), pixel_pitch_mm=0.1)
     truth = Registration(scene.entry_px, 0.0, scene.travel_direction_px, 0.0, "truth")
     medium = Medium(0.99, 0.01, parse_phase(spec))
-    reference = render_slab(scene, medium, TracerSettings(photons=REFERENCE_FACTOR * 600_000, seed=2))
+    reference = render_slab(scene, medium, TracerSettings(photons=REFERENCE_FACTOR * 600_000,
+                                                           seed=1 + REFERENCE_SEED))
     label = "apple" if measure(reference.radiance, reference.stderr, scene, truth)[1] >= VISIBLE_TROUGH else "teardrop"
     render = render_slab(scene, medium, TracerSettings(photons=600_000, seed=1))
     _, trough, contours = measure(render.radiance, render.stderr, scene, truth)
     assert classify_contours(contours, trough).shape_class == label
-    assert label == ("apple" if spec == "vmf:5" else "teardrop")
+    assert label == ("apple" if spec in ("vmf:5", "vmf:12") else "teardrop")

@@ -101,3 +101,56 @@ def test_raw_likelihood_chi2_per_pixel_is_one_at_the_truth_despite_render_noise(
     # the scale's error from the render's noise, to first order: s sqrt(sum m^2 u / v^2) / sum(m^2 / v)
     scale_stderr = 100.0 * math.sqrt(np.sum(truth**2 * u / var**2)) / np.sum(truth**2 / var)
     assert abs(result.scale - 100.0) < 4.0 * scale_stderr
+
+
+def _bright_glow(n=64):
+    yy, xx = np.mgrid[0:n, 0:n]
+    return 1000.0 * np.exp(-((xx - 32) ** 2 + (yy - 32) ** 2) / 300.0) + 5.0
+
+
+def test_independent_residuals_show_no_correlation(rng):
+    # white noise at the stated variance: every block-sum ratio near 1 (its expectation); the
+    # inflation, the largest ratio and at least 1, is 1.06 on average (a slight, safe, excess)
+    from fitting.likelihood import residual_correlation
+
+    model = _bright_glow()
+    results = [residual_correlation(2.0 * model + np.sqrt(model) * rng.normal(size=model.shape), model,
+                                    np.ones(model.shape, bool), model, 2.0) for _ in range(20)]
+    assert np.mean([r.ratios[4] for r in results]) == pytest.approx(1.0, abs=0.1)
+    assert np.mean([r.ratios[2] for r in results]) == pytest.approx(1.0, abs=0.05)
+    assert 1.0 <= np.mean([r.inflation for r in results]) < 1.15
+
+
+def test_correlated_residuals_inflate_by_their_block_sum_excess(rng):
+    # noise that is a 2x2 moving sum of white noise (per-pixel variance kept at the stated one):
+    # the 4x4 block sums vary ~3x what independent pixels give. Reference: the empirical
+    # variance of the block sums over 400 noise realisations (an independent estimator)
+    from scipy import ndimage
+
+    from fitting.likelihood import residual_correlation
+
+    model = _bright_glow()
+    noise = [ndimage.uniform_filter(rng.normal(size=model.shape), 2) * 2.0 for _ in range(400)]
+    sums = np.array([(np.sqrt(model) * z)[16:48, 16:48].reshape(8, 4, 8, 4).sum(axis=(1, 3)) for z in noise])
+    expected = float(np.mean(sums.var(axis=0) / model[16:48, 16:48].reshape(8, 4, 8, 4).sum(axis=(1, 3))))
+    result = residual_correlation(2.0 * model + np.sqrt(model) * noise[0], model, np.ones(model.shape, bool),
+                                  model, 2.0)
+    assert result.ratios[4] == pytest.approx(expected, abs=3 * result.stderrs[4])
+    assert result.inflation == pytest.approx(max(result.ratios.values()))
+    assert result.inflation > 2.0
+
+
+def test_the_render_noise_is_not_counted_as_the_datas(rng):
+    # data exactly the truth; the render noisy with a correlated error seen in its batches: the
+    # block sums' excess is the render's, which the batches account for, so no inflation
+    from scipy import ndimage
+
+    from fitting.likelihood import residual_correlation
+
+    truth = _bright_glow()
+    batches = np.array([truth + np.sqrt(truth) * ndimage.uniform_filter(rng.normal(size=truth.shape), 2) * 2.0
+                        for _ in range(16)])
+    data = truth + np.sqrt(truth) * rng.normal(size=truth.shape)
+    result = residual_correlation(data, truth, np.ones(truth.shape, bool), batches.mean(axis=0), 1.0, batches)
+    assert result.inflation < 1.0 + 3 * max(result.stderrs.values())
+    assert result.ratios[4] == pytest.approx(1.0, abs=3 * result.stderrs[4])

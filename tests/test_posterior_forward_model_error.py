@@ -100,3 +100,25 @@ def test_profile_stencils_span_at_most_the_profile_step_in_mean_cosine(name, val
         assert span <= 1.05 * PROFILE_STEP  # 5 %: C-bar is curved across the stencil
     if name == "vmf" and values == [2.0]:
         assert steps[0] < 0.5 * PROFILE_STEP
+
+
+def test_the_posterior_divides_the_log_likelihood_by_a_measured_residual_correlation():
+    # step 1's check on the soap_hg sample at its truth: the sensor's noise is independent, so no
+    # inflation beyond the estimate's noise; the same data with an added noise that is a 2x2 moving sum (correlated, but with
+    # the per-pixel variance the noise model states) inflates by more than 1.5
+    from dataclasses import replace
+
+    from scipy import ndimage
+
+    from fitting.posterior import _optimum_and_correlation
+
+    m = load_measurement(SAMPLES / "soap_hg.dng")
+    values = np.array([0.5])
+    _, clean, correlation = _optimum_and_correlation(ForwardModel(m, family("hg")), values, 60_000, 1)
+    assert clean < 1.0 + 3 * max(correlation.stderrs.values())
+    rng = np.random.default_rng(3)
+    extra = ndimage.uniform_filter(rng.normal(size=m.signal.shape), 2) * 2.0 * np.sqrt(m.variance)
+    noisy = replace(m, signal=m.signal + extra, variance=2.0 * m.variance)
+    log_l, inflation, correlation = _optimum_and_correlation(ForwardModel(noisy, family("hg")), values, 60_000, 1)
+    assert inflation > 1.5 and correlation.ratios[4] > 1.5
+    assert np.isfinite(log_l)
