@@ -22,6 +22,15 @@ the verification's photons go where the ranking needs them: a clear winner
 costs one 16x render per family. Likewise only the winner is polished
 (``fitting.optimise``, stage 3) when its renders were too noisy for the data.
 
+The local stages are a race (:func:`_race`): every family's global stage runs first and its optimum
+is verified with 4x the photons; then the local stages run best first, and a family whose global
+optimum trails the best refined one by more than twice the largest gain any local stage made
+(plus four standard errors), after three were refined, is not refined: it cannot win, and its
+local stage was a third of an all-families fit's time. Measured on the 256 x 256 soap benchmark
+truth (``hg:0.5``): local gains 2,000-19,000 in log L; vmf+hg trailed by 660,000 and was not
+refined (8 s saved of 79); hg+hg and vmf+vmf trailed by 93,000 and 59,000 but their
+verification renders are so noisy (standard errors up to 65,000) that they were.
+
 The winner's shape class must agree with the contours': a winner with a
 forward vMF lobe predicts "apple", an HG-forward winner "teardrop"; a
 disagreement is reported, not hidden.
@@ -37,19 +46,27 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Callable
 
 from acquisition.measurement import Measurement
 from renderer.phase.families import FAMILIES, family
-from fitting.optimise import FitResult, FitSettings, fit_family, polish_fit, refine_verification
+from fitting.optimise import (FitResult, FitSettings, continue_fit, fit_family, global_fit, polish_fit,
+                              refine_verification)
 
-__all__ = ["FitReport", "fit_families", "DISTINGUISHABLE_BIC", "REFINE_ROUNDS"]
+__all__ = ["FitReport", "fit_families", "DISTINGUISHABLE_BIC", "REFINE_ROUNDS", "RACE_MIN_REFINED",
+           "RACE_GAIN_FACTOR"]
 
 #: BIC difference above which the data tell two families apart.
 DISTINGUISHABLE_BIC = 10.0
 #: Rounds of 4x re-verification of the families too close to call (module docstring).
 REFINE_ROUNDS = 1
+#: The race of the local stages (module docstring, :func:`_race`): families refined before any is
+#: skipped, and the multiple of the largest local gain seen that a global optimum may trail by.
+RACE_MIN_REFINED = 3
+RACE_GAIN_FACTOR = 2.0
+#: How the status of a family left unrefined by the race begins.
+SKIPPED = "skipped"
 
 
 @dataclass
@@ -85,6 +102,12 @@ class FitReport:
     shape_agrees: bool | None
     timings: dict = field(default_factory=dict)
 
+    @property
+    def not_refined(self) -> list:
+        """Families the race left at their global optimum (:func:`_race`)."""
+        return [e["family"] for e in self.families
+                if str(e.get("status", {}).get("local", {}).get("message", "")).startswith(SKIPPED)]
+
     def to_json(self) -> str:
         return json.dumps(asdict(self))
 
@@ -101,14 +124,20 @@ def fit_families(measurement: Measurement, names: list[str] | None = None, fit_m
     started = time.perf_counter()
     n_pixels = int(measurement.valid.sum())
     families, results = {}, {}
-    for name in names:
-        families[name] = fam = family(name, fit_medium=fit_medium)
 
-        def stage_progress(info, name=name):
-            if progress is not None:
-                progress({"family": name, **info})
+    def stage_progress(name):
+        return lambda info: progress({"family": name, **info}) if progress is not None else None
 
-        results[name] = fit_family(measurement, fam, settings, progress=stage_progress, polish=False)
+    if len(names) <= RACE_MIN_REFINED:
+        for name in names:
+            families[name] = fam = family(name, fit_medium=fit_medium)
+            results[name] = fit_family(measurement, fam, settings, progress=stage_progress(name), polish=False)
+    else:
+        starts = {}
+        for name in names:
+            families[name] = fam = family(name, fit_medium=fit_medium)
+            starts[name] = global_fit(measurement, fam, settings, progress=stage_progress(name))
+        results = _race(measurement, families, starts, settings, stage_progress)
     entries = _ranked(results, families, n_pixels)
     for _ in range(REFINE_ROUNDS):
         close = _too_close(entries)
@@ -141,6 +170,37 @@ def fit_families(measurement: Measurement, names: list[str] | None = None, fit_m
         timings={"total_seconds": time.perf_counter() - started,
                  **{e["family"]: e["seconds"] for e in entries}},
     )
+
+
+def _race(measurement, families: dict, starts: dict, settings, stage_progress) -> dict:
+    """Local stages in order of the global optima's verified log-likelihood, skipping the hopeless.
+
+    A family is not refined when, after ``RACE_MIN_REFINED`` others were, its verified global
+    optimum trails the best refined family by more than ``RACE_GAIN_FACTOR`` x the largest gain
+    any refined family made in its local stage, plus four standard errors of the difference: its
+    own local stage could not close that gap unless it gained far more than any other did. It is
+    reported at its global optimum (a lower bound of its maximum log-likelihood), its status
+    saying why.
+    """
+    order = sorted(starts, key=lambda name: -starts[name].log_likelihood)
+    results, gains = {}, []
+    for name in order:
+        start = starts[name]
+        if len(gains) >= RACE_MIN_REFINED:
+            leader = max(results.values(), key=lambda r: r.log_likelihood)
+            gap = leader.log_likelihood - start.log_likelihood
+            margin = RACE_GAIN_FACTOR * max(max(gains), 0.0) + 4.0 * math.hypot(
+                leader.log_likelihood_stderr, start.log_likelihood_stderr)
+            if gap > margin:
+                message = (f"{SKIPPED}: the global optimum trails {leader.family} by {gap:.0f} in log L, more "
+                           f"than {RACE_GAIN_FACTOR:g} x the largest local gain ({max(gains):.0f}) + 4 se")
+                results[name] = replace(start, status={**start.status, "local": {
+                    "code": 0, "message": message, "photons": 0}})
+                continue
+        results[name] = continue_fit(measurement, families[name], start, settings,
+                                     progress=stage_progress(name), polish=False)
+        gains.append(results[name].log_likelihood - start.log_likelihood)
+    return {name: results[name] for name in starts}
 
 
 def _ranked(results: dict, families: dict, n_pixels: int) -> list[dict]:

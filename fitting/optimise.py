@@ -59,8 +59,8 @@ from renderer.phase import describe
 from renderer.slab_scene import Medium, SlabScene
 from renderer.slab_tracer import TracerSettings, render_slab
 
-__all__ = ["FitResult", "FitSettings", "fit_family", "ForwardModel", "verify_fit", "refine_verification",
-           "polish_fit", "VERIFY_PHOTONS_FACTOR"]
+__all__ = ["FitResult", "FitSettings", "fit_family", "global_fit", "continue_fit", "ForwardModel", "verify_fit",
+           "refine_verification", "polish_fit", "VERIFY_PHOTONS_FACTOR"]
 
 _NLOPT_MESSAGES = {
     nlopt.SUCCESS: "success", nlopt.STOPVAL_REACHED: "stopval reached",
@@ -174,6 +174,11 @@ POLISH_TARGET_SHARE = 4.0
 POLISH_MAX_GROWTH = 2
 #: Photons of the verification render, in multiples of ``FitSettings.photons``.
 VERIFY_PHOTONS_FACTOR = 16
+#: :func:`global_fit`'s verification: photons (multiples of ``FitSettings.photons``) and seed offset
+#: (a render's photons are the first of a larger render's with the same seed: a new seed, so the
+#: two verifications are independent).
+GLOBAL_VERIFY_PHOTONS_FACTOR = 4
+GLOBAL_VERIFY_SEED_OFFSET = 2000
 
 
 class ForwardModel:
@@ -283,7 +288,8 @@ class ForwardModel:
 
 def fit_family(measurement: Measurement, family: Family, settings: FitSettings | None = None,
                progress: Callable[[dict], None] | None = None, polish: bool = True) -> FitResult:
-    """Best fit of ``family`` to ``measurement`` (module docstring).
+    """Best fit of ``family`` to ``measurement`` (module docstring): :func:`global_fit`, then
+    :func:`continue_fit`.
 
     Parameters
     ----------
@@ -291,6 +297,30 @@ def fit_family(measurement: Measurement, family: Family, settings: FitSettings |
         Run stage 3 when the local stage's renders were too noisy for the data.
     progress : callable, optional
         Called after every render with ``{"stage", "nfev", "best_log_likelihood"}``.
+    """
+    settings = settings or FitSettings()
+    result = global_fit(measurement, family, settings, progress, verify=False)
+    return continue_fit(measurement, family, result, settings, progress, polish=polish)
+
+
+def _result(family: Family, unit, success: bool, status: dict, nfev: int, seconds: float) -> FitResult:
+    """An unverified :class:`FitResult` at the unit-box point ``unit``."""
+    values = family.from_unit(unit)
+    phase = family.phase(values)
+    d = describe(phase)
+    return FitResult(family=family.name, parameters={n: float(v) for n, v in zip(family.names, values)},
+                     phase=phase.to_spec(), mean_cosine=d.mean_cosine, D_C=d.D_C, C2=d.C2,
+                     log_likelihood=-math.inf, chi2_per_pixel=math.inf, scale=0.0, nfev=nfev,
+                     success=success, status=status, seconds=seconds)
+
+
+def global_fit(measurement: Measurement, family: Family, settings: FitSettings | None = None,
+               progress: Callable[[dict], None] | None = None, verify: bool = True) -> FitResult:
+    """Stage 1 alone: the global search (module docstring).
+
+    With ``verify`` its optimum is scored on a fresh render of ``GLOBAL_VERIFY_PHOTONS_FACTOR`` x
+    the photons (data variance as weights, as every verification), so that families can be
+    compared before their local stages (``fitting.model_selection``); ``status["local"]`` is absent.
     """
     settings = settings or FitSettings()
     model = ForwardModel(measurement, family)
@@ -302,26 +332,37 @@ def fit_family(measurement: Measurement, family: Family, settings: FitSettings |
     glob.set_maxeval(int(settings.global_evaluations))
     glob.set_population(max(10 * (dim + 1) // 2, dim + 2))
     glob.set_local_optimizer(nlopt.opt(nlopt.LN_BOBYQA, dim))
-    glob_x, code = _search(model, glob, np.full(dim, 0.5), settings.photons, settings.seed, "global",
-                           status, progress)
+    x, code = _search(model, glob, np.full(dim, 0.5), settings.photons, settings.seed, "global", status,
+                      progress)
+    result = _result(family, x, code > 0, status, model.renders, time.perf_counter() - started)
+    if verify:
+        result = verify_fit(model, result, GLOBAL_VERIFY_PHOTONS_FACTOR * settings.photons,
+                            settings.seed + GLOBAL_VERIFY_SEED_OFFSET, started=started)
+    return result
+
+
+def continue_fit(measurement: Measurement, family: Family, result: FitResult,
+                 settings: FitSettings | None = None, progress: Callable[[dict], None] | None = None,
+                 polish: bool = True) -> FitResult:
+    """Stages 2-4 from a :func:`global_fit` result: local search, polish (``polish``), verification."""
+    settings = settings or FitSettings()
+    model = ForwardModel(measurement, family)
+    started = time.perf_counter()
+    dim = family.dimension
+    status = {k: v for k, v in result.status.items() if k in ("global", "global_error")}
     local = nlopt.opt(nlopt.LN_BOBYQA, dim)
     local.set_maxeval(int(settings.local_evaluations))
     local.set_xtol_rel(settings.xtol_rel)
     local.set_initial_step(np.full(dim, 0.05))
-    x, code = _search(model, local, glob_x, LOCAL_PHOTONS_FACTOR * settings.photons, settings.seed, "local",
+    start = family.to_unit([result.parameters[n] for n in family.names])
+    x, code = _search(model, local, start, LOCAL_PHOTONS_FACTOR * settings.photons, settings.seed, "local",
                       status, progress)
-    phase = family.phase(family.from_unit(x))
-    d = describe(phase)
-    result = FitResult(
-        family=family.name,
-        parameters={n: float(v) for n, v in zip(family.names, family.from_unit(x))},
-        phase=phase.to_spec(), mean_cosine=d.mean_cosine, D_C=d.D_C, C2=d.C2,
-        log_likelihood=-math.inf, chi2_per_pixel=math.inf, scale=0.0, nfev=model.renders,
-        success=code > 0, status=status, seconds=0.0)
+    out = _result(family, x, bool(result.success and code > 0), status, result.nfev, 0.0)
     if polish:
-        result = _polish(model, result, settings, progress)
-    return verify_fit(model, result, VERIFY_PHOTONS_FACTOR * settings.photons, settings.seed + 1000,
-                      started=started)
+        out = _polish(model, out, settings, progress)
+    out = verify_fit(model, out, VERIFY_PHOTONS_FACTOR * settings.photons, settings.seed + 1000,
+                     started=started)
+    return replace(out, nfev=result.nfev + model.renders, seconds=result.seconds + out.seconds)
 
 
 def _search(model: ForwardModel, opt, start, photons: int, seed: int, stage: str, status: dict,

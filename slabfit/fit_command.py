@@ -65,6 +65,9 @@ def run(args) -> int:
         dbic = f"{e['delta_bic']:.1f} +- {e.get('delta_bic_stderr', 0.0):.0f}"
         print(f"{e['family']:8s} {e['phase'][:40]:40s} {e['log_likelihood']:12.5g} {dbic:>14s} "
               f"{e['chi2_per_pixel']:8.3f} {e['nfev']:7d} {e['seconds']:6.1f}")
+    if report.not_refined:
+        print(f"not refined (their global optima trail too far to win; log L at the global optimum): "
+              f"{', '.join(report.not_refined)}")
     if report.indistinguishable:
         print(f"the data cannot tell {best['family']} from: {', '.join(report.indistinguishable)} "
               "(dBIC < 10 + 2 x its Monte Carlo error)")

@@ -206,6 +206,9 @@ def write_fit_report(path, measurement, contour_report, fit_report, posterior=No
     parts.append("<h2>Families</h2><table><tr><th>family</th><th>phase</th><th>C&#772;</th><th>D<sub>C</sub></th>"
                  "<th>C&#772;&sup2;</th><th>log L</th><th>&Delta;BIC</th><th>evidence</th><th>&chi;&sup2;/px</th>"
                  f"<th>renders</th><th>s</th></tr>{rows}</table>")
+    if fit_report.not_refined:
+        parts.append("<p>Not refined (their global optima trail too far to win; log L at the global optimum): "
+                     + html.escape(", ".join(fit_report.not_refined)) + ".</p>")
     if fit_report.indistinguishable:
         parts.append(f"<p>The data cannot tell {html.escape(best['family'])} from "
                      f"{html.escape(', '.join(fit_report.indistinguishable))} (&Delta;BIC &lt; 10).</p>")

@@ -83,3 +83,34 @@ def test_a_forward_vmf_lobe_wins_on_an_apple_shaped_wax_glow():
     assert report.best["family"] == "vmf"
     assert report.indistinguishable == []
     assert report.predicted_shape_class == "apple"
+
+
+def test_the_race_skips_the_local_stage_of_a_family_that_cannot_win(monkeypatch):
+    # verified global optima and local-stage results from a table: the three best are refined
+    # (gains 100-200); d trails the leader by 400, within 2 x 200 + 4 se, and is refined too;
+    # e trails by 4,100 and is reported at its global optimum, its status saying why
+    table = {"hg": (-1000.0, -900.0), "vmf": (-1100.0, -950.0), "hg+iso": (-1200.0, -1000.0),
+             "vmf+iso": (-1300.0, -1250.0), "hg+hg": (-5000.0, None)}
+    refined = []
+
+    def global_fit(measurement, fam, settings=None, progress=None, verify=True):
+        assert verify
+        return _fake_result(fam.name, table[fam.name][0], 5.0)
+
+    def continue_fit(measurement, fam, result, settings=None, progress=None, polish=True):
+        assert not polish
+        refined.append(fam.name)
+        return replace(result, log_likelihood=table[fam.name][1])
+
+    monkeypatch.setattr(selection, "global_fit", global_fit)
+    monkeypatch.setattr(selection, "continue_fit", continue_fit)
+    monkeypatch.setattr(selection, "polish_fit", lambda measurement, fam, result, settings=None, progress=None: result)
+    monkeypatch.setattr(selection, "refine_verification", lambda measurement, fam, result, factor=4: result)
+    report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), list(table))
+    assert refined == ["hg", "vmf", "hg+iso", "vmf+iso"]  # best global optimum first
+    by_name = {e["family"]: e for e in report.families}
+    assert by_name["hg+hg"]["log_likelihood"] == -5000.0
+    assert by_name["hg+hg"]["status"]["local"]["message"].startswith("skipped")
+    assert report.not_refined == ["hg+hg"]
+    assert report.best["family"] == "hg"
+    assert [e["family"] for e in report.families] == ["hg", "vmf", "hg+iso", "vmf+iso", "hg+hg"]
