@@ -34,3 +34,22 @@ def test_quiet_renders_are_not_polished():
     fit = fit_family(measurement, family("hg"), FitSettings(photons=30_000, global_evaluations=8,
                                                             local_evaluations=8))
     assert "polish" not in fit.status and "polish_share" in fit.status
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["soap_hg", "soap_vmf", "wax_hg", "wax_vmf"])
+def test_a_single_lobe_fit_meets_the_issues_accuracy_on_the_samples(name):
+    # issue 5: |C-bar - truth| <= 0.02 and |D_C - truth| <= 0.05 on synthetic DNGs of soap- and
+    # wax-like slabs, each fitted with its own family at the CLI's default budget. Measured:
+    # soap_vmf 0.0014 / 0.0009, wax_hg 0.0015 / 0.0195, wax_vmf 0.0007 / 0.007 (the two-lobe
+    # wax_mix sample is not yet within them at this budget: README, issue 5)
+    import json
+
+    from renderer.phase import parse_phase
+    from renderer.phase.families import family_of
+
+    truth = parse_phase(json.loads((SAMPLES / f"{name}.truth.json").read_text())["phase"])
+    fam, _ = family_of(truth)
+    fit = fit_family(load_measurement(SAMPLES / f"{name}.dng"), family(fam.name), FitSettings())
+    assert abs(fit.mean_cosine - truth.mean_cosine) <= 0.02
+    assert abs(fit.D_C - truth.D_C) <= 0.05
