@@ -211,18 +211,19 @@ def back_trough(image: np.ndarray, registration, pixel_pitch_mm: float, variance
                 banded: bool = False) -> float:
     """Depth of the trough on the axis just behind the entry point (module docstring).
 
-    RAW: the image, smoothed by a Gaussian of 1 px, is averaged over the band
-    ``TROUGH_BACK_MM`` behind the entry point and over the two mirror sides
-    of the travel line, giving one profile across the axis; the trough is its
-    maximum less its value on the axis, relative to the axis value. Its
-    standard deviation is exact for independent pixel noise (the profile is
-    a linear functional of the image: :func:`_bilinear_weights`), and the
+    RAW: the image, smoothed by a Gaussian of 1 px, is averaged over windows
+    ``TROUGH_WINDOW_MM`` long (half-overlapping) of the band ``TROUGH_BACK_MM``
+    behind the entry point and over the two mirror sides of the travel line,
+    giving one profile across the axis per window; a window's trough is its
+    profile's maximum less its value on the axis, relative to the axis value.
+    Its standard deviation is exact for independent pixel noise (the profile
+    is a linear functional of the image: :func:`_bilinear_weights`), and the
     trough counts when it is ``TROUGH_SIGMAS`` of them deep and the axis
-    ``AXIS_SIGMAS`` of its own above zero. Averaging over the band, not
-    taking the deepest of many profiles, keeps the noise of one spot from
-    making an apple: per-profile 4-sigma troughs appeared on 2 of 40
-    teardrop renders of 600k photons, on none of the averaged profiles,
-    while every apple render's averaged trough was at 4.5 sigma or more
+    ``AXIS_SIGMAS`` of its own above zero; the deepest counted trough is
+    returned. Averaging, rather than taking the deepest of 27 single
+    profiles, keeps the noise of one spot from making an apple (soap hg:0.8,
+    seed 3: one 4.1-sigma spot did): no trough in 104 teardrop renders of
+    150k photons, every one of 12 apples found in the calibration
     (``acquisition/shape_calibration.py``).
 
     Parameters

@@ -65,8 +65,6 @@ REFINE_ROUNDS = 1
 #: skipped, and the multiple of the largest local gain seen that a global optimum may trail by.
 RACE_MIN_REFINED = 3
 RACE_GAIN_FACTOR = 2.0
-#: How the status of a family left unrefined by the race begins.
-SKIPPED = "skipped"
 
 
 @dataclass
@@ -105,8 +103,7 @@ class FitReport:
     @property
     def not_refined(self) -> list:
         """Families the race left at their global optimum (:func:`_race`)."""
-        return [e["family"] for e in self.families
-                if str(e.get("status", {}).get("local", {}).get("message", "")).startswith(SKIPPED)]
+        return [e["family"] for e in self.families if e.get("status", {}).get("local", {}).get("skipped")]
 
     def to_json(self) -> str:
         return json.dumps(asdict(self))
@@ -128,7 +125,7 @@ def fit_families(measurement: Measurement, names: list[str] | None = None, fit_m
     def stage_progress(name):
         return lambda info: progress({"family": name, **info}) if progress is not None else None
 
-    if len(names) <= RACE_MIN_REFINED:
+    if len(names) <= RACE_MIN_REFINED:  # the race could skip none: no global verification renders
         for name in names:
             families[name] = fam = family(name, fit_medium=fit_medium)
             results[name] = fit_family(measurement, fam, settings, progress=stage_progress(name), polish=False)
@@ -192,10 +189,10 @@ def _race(measurement, families: dict, starts: dict, settings, stage_progress) -
             margin = RACE_GAIN_FACTOR * max(max(gains), 0.0) + 4.0 * math.hypot(
                 leader.log_likelihood_stderr, start.log_likelihood_stderr)
             if gap > margin:
-                message = (f"{SKIPPED}: the global optimum trails {leader.family} by {gap:.0f} in log L, more "
+                message = (f"skipped: the global optimum trails {leader.family} by {gap:.0f} in log L, more "
                            f"than {RACE_GAIN_FACTOR:g} x the largest local gain ({max(gains):.0f}) + 4 se")
                 results[name] = replace(start, status={**start.status, "local": {
-                    "code": 0, "message": message, "photons": 0}})
+                    "code": 0, "message": message, "photons": 0, "skipped": True}})
                 continue
         results[name] = continue_fit(measurement, families[name], start, settings,
                                      progress=stage_progress(name), polish=False)

@@ -246,8 +246,8 @@ class Posterior:
         By parameter: the standard deviation (unit box) of one render
         realisation's optimum (step 4).
     noise_inflation : float
-        The residual correlation's inflation (step 1; 1: none significant),
-        by which the log-likelihood was divided.
+        The residual correlation's inflation (step 1: the largest block-sum
+        ratio, at least 1), by which the log-likelihood was divided.
     residual_correlation : dict
         By block size (pixels, as text): ``ratio``, ``stderr``, ``blocks``
         (``fitting.likelihood.residual_correlation``).
@@ -280,7 +280,7 @@ class Posterior:
 
 
 def _optimum_and_correlation(model: ForwardModel, values, photons: int, seed: int):
-    """(log-likelihood, inflation, ResidualCorrelation) of a render at ``values`` (step 1).
+    """(log-likelihood, ResidualCorrelation) of a render at ``values`` (step 1).
 
     The log-likelihood is the design render's (same photons and seed). The residuals are those
     of a fresh render with ``CORRELATION_PHOTONS_FACTOR`` x the photons, with its profiled scale
@@ -291,7 +291,7 @@ def _optimum_and_correlation(model: ForwardModel, values, photons: int, seed: in
     like, _ = model.score(values, photons, seed)
     m = model.measurement
     if m.kind != "raw" or not like.log_likelihood > -1e299:
-        return like.log_likelihood, 1.0, ResidualCorrelation(1.0, {}, {}, {})
+        return like.log_likelihood, ResidualCorrelation(1.0, {}, {}, {})
     design_log_l = like.log_likelihood
     # the residuals from a render with CORRELATION_PHOTONS_FACTOR x the photons (a new seed): the
     # render's block-sum variance is subtracted, and the less of it there is, the less noise that adds
@@ -303,7 +303,7 @@ def _optimum_and_correlation(model: ForwardModel, values, photons: int, seed: in
         image = bilinear_shift(image, dx, dy)
         batches = np.array([bilinear_shift(b, dx, dy) for b in batches])
     correlation = residual_correlation(m.signal, m.variance, m.valid, image, like.scale, batches)
-    return design_log_l, correlation.inflation, correlation
+    return design_log_l, correlation
 
 
 def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
@@ -349,7 +349,8 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
     x0 = optima[0]
 
     # 1. axis curvature -> box scale; at the optimum, the residuals' correlation (RAW)
-    f0, inflation, correlation = _optimum_and_correlation(model, family.from_unit(x0), photons, settings.seed)
+    f0, correlation = _optimum_and_correlation(model, family.from_unit(x0), photons, settings.seed)
+    inflation = correlation.inflation
     if inflation > 1.0:
         notes.append(f"residuals correlated beyond the noise model (block-sum excess "
                      + ", ".join(f"{k}x{k} px {r:.2f}" for k, r in correlation.ratios.items())

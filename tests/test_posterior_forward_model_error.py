@@ -114,11 +114,11 @@ def test_the_posterior_divides_the_log_likelihood_by_a_measured_residual_correla
 
     m = load_measurement(SAMPLES / "soap_hg.dng")
     values = np.array([0.5])
-    _, clean, correlation = _optimum_and_correlation(ForwardModel(m, family("hg")), values, 60_000, 1)
-    assert clean < 1.0 + 3 * max(correlation.stderrs.values())
+    _, clean = _optimum_and_correlation(ForwardModel(m, family("hg")), values, 60_000, 1)
+    assert clean.inflation < 1.0 + 3 * max(clean.stderrs.values())
     rng = np.random.default_rng(3)
     extra = ndimage.uniform_filter(rng.normal(size=m.signal.shape), 2) * 2.0 * np.sqrt(m.variance)
     noisy = replace(m, signal=m.signal + extra, variance=2.0 * m.variance)
-    log_l, inflation, correlation = _optimum_and_correlation(ForwardModel(noisy, family("hg")), values, 60_000, 1)
-    assert inflation > 1.5 and correlation.ratios[4] > 1.5
+    log_l, correlation = _optimum_and_correlation(ForwardModel(noisy, family("hg")), values, 60_000, 1)
+    assert correlation.inflation > 1.5 and correlation.ratios[4] > 1.5
     assert np.isfinite(log_l)
