@@ -10,27 +10,22 @@ Steps (spec, *Sensor*):
    laser off, subtracted photosite by photosite (its black level removed too).
 3. **Cells**: each 2x2 Bayer cell gives one grid pixel (pitch doubled) with
    four values R, G1, G2, B in DN above black.
-4. **Noise model**: the variance of a photosite is ``a * s + b`` (DN^2, s in
-   DN above black: shot noise through the gain a = DN/e-, read noise b),
-   estimated from the data by regressing, over patches, the mean square of a
-   high-pass filter of the green photosites on their mean signal (a robust
-   least-squares fit). The greens form a square lattice turned by 45 degrees;
-   the filter is the product of second differences along its two axes
-   (Immerkaer, "Fast noise variance estimation", CVIU 64, 1996, on that
-   lattice): 4 at the site, -2 at its four diagonal green neighbours, 1 at
-   the four greens two photosites away along the rows and columns. It
-   annihilates every polynomial of degree 3 in the image, so a glow's
-   gradient and curvature do not pass for noise (the difference of the two
-   greens of a cell, used before, called a sharp wax glow's curvature noise
-   and overestimated the gain 2x); for white noise its output's variance is
-   sum(w^2) = 36 times the photosite's.
+4. **Noise model** (``acquisition.noise_model``): the variance of a
+   photosite is ``b + a * s + c * s^2`` (read, shot and signal-proportional
+   noise), estimated from the green photosites of the photo itself.
 5. **Channel weights** from the laser wavelength: the relative responses r_c
    of the camera's R, G, B filters at ``laser.wavelength_nm``
    (``acquisition.synthetic.channel_responses``, colour-science's measured
    camera sensitivities). The cell signal, in green-equivalent DN, is the
    inverse-variance weighted least-squares estimate
-   ``S = sum(r_c x_c / v_c) / sum(r_c^2 / v_c)`` with ``v_c = a r_c S + b``
-   (one refinement), whose variance ``1 / sum(r_c^2 / v_c)`` is returned.
+   ``S = sum(r_c x_c / v_c) / sum(r_c^2 / v_c)`` with ``v_c`` the noise
+   model's at ``r_c S'`` (one refinement), whose variance
+   ``1 / sum(r_c^2 / v_c)`` is returned. ``S'`` is S estimated from the
+   cell's neighbours alone (:func:`neighbour_level`): with its own noisy
+   value a cell would set its own weight in the fit, the cells that came out
+   low too heavy (on the ``wax_mix`` sample the darkest 1 % of the cells had
+   chi^2 102 per cell at its truth so; a dim synthetic glow's weighted mean
+   was 12 standard errors low).
 6. **Masking**: a cell with any photosite at or above 98 % of the white level
    is saturated; it and its 8 neighbours are invalid. Hot photosites (above
    10 noise standard deviations and 3x the median of their 3x3 same-colour
@@ -54,15 +49,35 @@ import numpy as np
 from scipy import ndimage
 
 from acquisition.measurement import AcquisitionError, Measurement
+from acquisition.noise_model import estimate_noise_model
 from acquisition.registration import RegistrationError, register
 from acquisition.sidecar import Sidecar, photo_and_sidecar
 from acquisition.synthetic import channel_responses
 
-__all__ = ["read_raw", "estimate_noise_model", "SATURATION_FRACTION_MAX"]
+__all__ = ["read_raw", "SATURATION_FRACTION_MAX"]
 
 #: A glow with more than this fraction of its photosites saturated is rejected.
 SATURATION_FRACTION_MAX = 0.5
 _NEAR_SATURATION = 0.98
+#: The Gaussian (cells) of the neighbours' signal at which the noise model gives a cell's variance (step 5).
+VARIANCE_SMOOTHING_CELLS = 1.0
+
+
+def neighbour_level(signal: np.ndarray, valid: np.ndarray, sigma_cells: float = VARIANCE_SMOOTHING_CELLS):
+    """Each cell's signal estimated from its valid neighbours alone (module docstring, step 5).
+
+    A Gaussian of ``sigma_cells`` (5 x 5 cells at 1) with its centre weight removed, normalised
+    over the valid cells it covers; a cell with no valid neighbour keeps its own value. Being
+    independent of the cell's own noise, it weights the cell without bias.
+    """
+    half = max(1, int(math.ceil(2.0 * sigma_cells)))
+    offsets = np.arange(-half, half + 1)
+    kernel = np.exp(-0.5 * (offsets[:, None] ** 2 + offsets[None, :] ** 2) / sigma_cells**2)
+    kernel[half, half] = 0.0
+    mask = np.asarray(valid, dtype=np.float64)
+    total = ndimage.convolve(np.where(valid, signal, 0.0), kernel, mode="constant")
+    norm = ndimage.convolve(mask, kernel, mode="constant")
+    return np.where(norm > 1e-3 * kernel.sum(), total / np.maximum(norm, 1e-300), signal)
 
 
 def _rawpy_error_types():
@@ -94,82 +109,6 @@ def _read_cfa(path: Path):
     if cfa.ndim != 2 or pattern is None or pattern.shape != (2, 2) or len(desc) < 3:
         raise AcquisitionError(f"{path.name}: not a 2x2 Bayer sensor (pattern {pattern!r}, colours {desc!r})")
     return cfa, colors, desc, black, white
-
-
-#: The high-pass filter of the noise model on the green lattice (module docstring, step 4):
-#: (row offset, column offset, weight) in photosites.
-_NOISE_STENCIL = ((0, 0, 4.0), (1, 1, -2.0), (-1, -1, -2.0), (1, -1, -2.0), (-1, 1, -2.0),
-                  (2, 0, 1.0), (-2, 0, 1.0), (0, 2, 1.0), (0, -2, 1.0))
-_NOISE_GAIN = sum(w * w for _, _, w in _NOISE_STENCIL)  # 36: variance gain for white noise
-#: Independent samples per filtered green site of a patch: overlapping stencils correlate
-#: neighbouring outputs (measured on white noise, 16 x 16 patches: the patch mean of the squared
-#: output has the variance of 0.30 x the greens' count of independent squares).
-_NOISE_EFFICIENCY = 0.30
-
-
-def estimate_noise_model(signal: np.ndarray, green: np.ndarray, valid: np.ndarray, patch: int = 16):
-    """(a, b) of ``var = a * s + b`` from the green photosites (module docstring, step 4).
-
-    Parameters
-    ----------
-    signal : ndarray, shape (rows, cols)
-        The CFA in DN above black (after any dark frame).
-    green : ndarray of bool, same shape
-        The green photosites.
-    valid : ndarray of bool, same shape
-        Photosites to use (unsaturated and away from saturation).
-    patch : int
-        Patch size in photosites.
-
-    Raises
-    ------
-    AcquisitionError
-        Fewer than four patches with enough usable greens.
-    """
-    signal = np.asarray(signal, dtype=np.float64)
-    rows, cols = signal.shape
-    use = green & valid
-    inner = (slice(2, rows - 2), slice(2, cols - 2))
-
-    def shifted(a, dr, dc):
-        return a[2 + dr:rows - 2 + dr, 2 + dc:cols - 2 + dc]
-
-    filtered = np.zeros_like(signal)
-    usable = np.zeros_like(use)
-    filtered[inner] = sum(w * shifted(signal, dr, dc) for dr, dc, w in _NOISE_STENCIL)
-    usable[inner] = np.logical_and.reduce([shifted(use, dr, dc) for dr, dc, _ in _NOISE_STENCIL])
-    means, variances, counts = [], [], []
-    for i in range(0, rows - patch + 1, patch):
-        for j in range(0, cols - patch + 1, patch):
-            ok = usable[i:i + patch, j:j + patch]
-            if ok.sum() < 0.45 * patch * patch:  # 90 % of the patch's greens
-                continue
-            means.append(signal[i:i + patch, j:j + patch][ok].mean())
-            variances.append(np.mean(filtered[i:i + patch, j:j + patch][ok] ** 2) / _NOISE_GAIN)
-            counts.append(ok.sum())
-    if len(means) < 4:
-        raise AcquisitionError("too few flat patches to estimate the sensor noise; is the image tiny?")
-    x, y = np.array(means), np.array(variances)
-    # Robust weighted straight-line fit. A patch's mean square from n_eff independent squares has
-    # a standard deviation of var * sqrt(2 / n_eff), so each patch is weighted by 1 / var^2 of the
-    # current line (iteratively reweighted least squares); otherwise the bright patches, whose
-    # variances are hundreds of times larger, decide the intercept b by extrapolation and it
-    # swings with the seed. Patches more than 3 of their own standard deviations off the line
-    # are dropped.
-    n_eff = _NOISE_EFFICIENCY * np.array(counts, dtype=np.float64)
-    keep = np.ones(len(x), bool)
-    weight = np.ones(len(x))
-    coef = np.zeros(2)
-    for _ in range(6):
-        design = np.column_stack([x[keep], np.ones(keep.sum())]) * np.sqrt(weight[keep])[:, None]
-        coef, *_ = np.linalg.lstsq(design, y[keep] * np.sqrt(weight[keep]), rcond=None)
-        line = np.maximum(coef[0] * x + coef[1], 1e-6 * max(float(np.max(y)), 1e-12))
-        weight = 1.0 / line**2
-        keep = np.abs(y - line) < 3.0 * line * np.sqrt(2.0 / n_eff) + 0.05 * np.abs(y)
-        if keep.sum() < 4:
-            keep = np.ones(len(x), bool)
-    a, b = float(max(coef[0], 1e-6)), float(max(coef[1], 1e-6))
-    return a, b
 
 
 def _saturated(path: Path, fraction: float, where: str) -> AcquisitionError:
@@ -220,7 +159,7 @@ def read_raw(path, sidecar: Sidecar | None = None, dark_frame=None) -> Measureme
     green_sites = np.isin(colors, [k for k, n in enumerate(desc) if n == "G"])
     invalid_sites = np.repeat(np.repeat(invalid, 2, axis=0), 2, axis=1)
     try:
-        a, b = estimate_noise_model(signal, green_sites, ~invalid_sites)
+        noise = estimate_noise_model(signal, green_sites, ~invalid_sites)
     except AcquisitionError:
         if saturated.mean() > 0.1:  # no unsaturated patches left to measure the noise in
             raise _saturated(path, saturated.mean(), "image") from None
@@ -228,7 +167,7 @@ def read_raw(path, sidecar: Sidecar | None = None, dark_frame=None) -> Measureme
     outlier = []
     for p in planes:
         med = ndimage.median_filter(p, size=3, mode="mirror")
-        outlier.append((p - med > 10.0 * np.sqrt(a * np.maximum(med, 0.0) + b))
+        outlier.append((p - med > 10.0 * np.sqrt(noise.variance(med)))
                        & (p > 3.0 * np.maximum(med, 1.0)))
     hot = np.sum(outlier, axis=0) == 1
     valid = ~(invalid | hot)
@@ -237,7 +176,8 @@ def read_raw(path, sidecar: Sidecar | None = None, dark_frame=None) -> Measureme
     x = np.stack(planes)
     estimate = np.mean(np.stack(greens), axis=0)  # first guess: the greens
     for _ in range(2):
-        v = a * np.maximum(r[:, None, None] * estimate[None], 0.0) + b
+        level = neighbour_level(estimate, valid)
+        v = noise.variance(r[:, None, None] * level[None])
         weight = r[:, None, None] / v
         info = np.sum(r[:, None, None] * weight, axis=0)
         estimate = np.sum(weight * x, axis=0) / info
@@ -245,7 +185,7 @@ def read_raw(path, sidecar: Sidecar | None = None, dark_frame=None) -> Measureme
     # what each photosite contributes to its cell's signal (Measurement.cells_from_render)
     cell_weights = (r[:, None, None] * weight / info[None]).astype(np.float32)
     # the glow: cells well above the noise (or saturated)
-    glow = ndimage.gaussian_filter(np.where(valid, estimate, 0.0), 1.0) > 10.0 * math.sqrt(b) + 0.01 * (
+    glow = ndimage.gaussian_filter(np.where(valid, estimate, 0.0), 1.0) > 10.0 * math.sqrt(noise.b) + 0.01 * (
         np.max(np.where(valid, estimate, 0.0)))
     glow |= saturated
     saturation_fraction = float(saturated.sum() / max(glow.sum(), 1))
@@ -265,7 +205,7 @@ def read_raw(path, sidecar: Sidecar | None = None, dark_frame=None) -> Measureme
         kind="raw", signal=estimate, variance=variance, valid=valid, band=None, levels=None,
         pixel_pitch_mm=pitch, grid_scale=2.0, grid_offset=0.5, registration=registration,
         saturation_fraction=saturation_fraction, sidecar=sidecar,
-        noise_model={"a": a, "b": b, "units": "DN above black (green-equivalent)"},
+        noise_model=noise.to_dict(),
         source={"path": str(path), "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
                 "format": path.suffix.lower().lstrip(".")},
         cell_weights=cell_weights,

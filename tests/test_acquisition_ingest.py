@@ -226,7 +226,7 @@ def test_noise_model_is_not_fooled_by_a_sharp_glow():
     # is not noise. The earlier estimator (difference of a cell's two greens, 3x3 mean removed)
     # made the gain 0.5 into 95 here. Stderr of one estimate ~9 % (measured over seeds), so the
     # mean of three is held to 12 %; b to 25 % (stderr ~7 %).
-    from acquisition.raw_ingest import estimate_noise_model
+    from acquisition.noise_model import estimate_noise_model
     from acquisition.synthetic import bayer_channels
 
     gain, read_e = 0.5, 3.0
@@ -237,6 +237,65 @@ def test_noise_model_is_not_fooled_by_a_sharp_glow():
     rng = np.random.default_rng(5)
     fits = [estimate_noise_model(np.round(gain * (rng.poisson(electrons) + rng.normal(0, read_e, electrons.shape))),
                                  green, np.ones_like(green)) for _ in range(3)]
-    a, b = np.mean(fits, axis=0)
+    a, b = np.mean([(f.a, f.b) for f in fits], axis=0)
     assert a == pytest.approx(gain, rel=0.12)
     assert b == pytest.approx(gain**2 * read_e**2 + 1 / 12, rel=0.25)  # + DN rounding
+
+
+def _noisy_cfa(electrons, gain, read_e, prnu, seed):
+    """DN above black of a sensor with shot, read and photo-response (PRNU) noise, rounded."""
+    rng = np.random.default_rng(seed)
+    response = 1.0 + prnu * rng.standard_normal(electrons.shape)
+    return np.round(gain * (rng.poisson(electrons * response) + rng.normal(0, read_e, electrons.shape)))
+
+
+def test_noise_model_recovers_a_signal_proportional_noise():
+    # A 5 % photo-response non-uniformity adds (0.05 s)^2: c = 0.0025. A straight line through
+    # these patches tilts (its gain came out 6-8x too high and its intercept negative, clipped).
+    # Tolerances about twice the worst of 8 seeds (a 7 %, b 24 %, c 10 %).
+    from acquisition.noise_model import estimate_noise_model
+    from acquisition.synthetic import bayer_channels
+
+    gain, read_e, prnu = 0.5, 3.0, 0.05
+    rows, cols = np.indices((256, 256))
+    electrons = 20_000 * np.exp(-np.hypot(rows - 128.0, cols - 100.0) / 20.0)
+    green = bayer_channels(electrons.shape) == 1
+    for seed in (1, 2, 3):
+        noise = estimate_noise_model(_noisy_cfa(electrons, gain, read_e, prnu, seed), green, np.ones_like(green))
+        assert noise.a == pytest.approx(gain, rel=0.15)
+        assert noise.b == pytest.approx(gain**2 * read_e**2 + 1 / 12, rel=0.4)
+        assert noise.c == pytest.approx(prnu**2, rel=0.2)
+
+
+def test_read_noise_without_dark_patches_stays_at_the_quantisation_floor():
+    # No patch darker than 4,000 e-: the intercept is not measurable and comes out 0; the variance
+    # of a photosite is then never taken below the rounding's 1/12 DN^2 (it was 1e-6, weighting
+    # any dark cell a million times too much).
+    from acquisition.noise_model import QUANTISATION_VARIANCE_DN2, estimate_noise_model
+    from acquisition.synthetic import bayer_channels
+
+    rows, cols = np.indices((256, 256))
+    electrons = 4_000 + 16_000 * np.exp(-np.hypot(rows - 128.0, cols - 100.0) / 60.0)
+    green = bayer_channels(electrons.shape) == 1
+    noise = estimate_noise_model(_noisy_cfa(electrons, 0.5, 0.0, 0.05, 4), green, np.ones_like(green))
+    assert noise.b == QUANTISATION_VARIANCE_DN2
+    assert np.all(noise.variance(np.array([-5.0, 0.0, 1.0])) >= QUANTISATION_VARIANCE_DN2)
+
+
+def test_a_dim_glows_cells_are_weighted_without_bias(tmp_path, smooth_render):
+    # Exposed to 1,000 e- at its peak, the dimmest cells have a few DN. Weighted by a variance from
+    # their own noisy values, the low ones weighed most: the dimmest cells' inverse-variance mean
+    # was 12 standard errors below the truth. From the neighbours' level (raw_ingest.neighbour_level)
+    # it is within the noise: over three sensor seeds the mean z is held to 2.5 / sqrt(3) x ~1.4.
+    exposure = 1000.0 / smooth_render.radiance.max()
+    cells = smooth_render.radiance.reshape(64, 2, 64, 2).mean(axis=(1, 3))
+    z = []
+    for seed in (3, 4, 5):
+        acq = write_synthetic_acquisition(tmp_path / "dim.dng", SCENE, MEDIUM, render=smooth_render, seed=seed,
+                                          exposure_e_mm2_sr=exposure)
+        truth = cells * acq.sensor.gain_dn_per_electron * exposure
+        m = load_measurement(tmp_path / "dim.dng")
+        dim = m.valid & (truth < 0.1 * truth.max())
+        w = 1.0 / m.variance[dim]
+        z.append(np.sum(w * (m.signal[dim] - truth[dim])) / math.sqrt(np.sum(w)))
+    assert abs(np.mean(z)) < 2.0
