@@ -132,24 +132,31 @@ class Measurement:
         render is already on the grid (its variance from the batches when given).
         """
         radiance = np.asarray(radiance, dtype=np.float64)
-        if self.cell_weights is None:
-            if batch_radiance is not None:
-                batches = np.asarray(batch_radiance, dtype=np.float64)
-                return radiance, batches.var(axis=0, ddof=1) / batches.shape[0]
-            return radiance, (None if variance is None else np.asarray(variance, dtype=np.float64))
-        rows, cols = self.shape
-        w = self.cell_weights
-
-        def sample(a, weights):
-            a = np.asarray(a, dtype=np.float64).reshape(*a.shape[:-2], rows, 2, cols, 2)
-            sites = (a[..., 0, :, 0], a[..., 0, :, 1], a[..., 1, :, 0], a[..., 1, :, 1])
-            return sum(wk * site for wk, site in zip(weights, sites))
-
-        image = sample(radiance, w)
         if batch_radiance is not None:
-            batches = sample(np.asarray(batch_radiance, dtype=np.float64), w)
-            return image, batches.var(axis=0, ddof=1) / batches.shape[0]
-        return image, (None if variance is None else sample(variance, w * w))
+            batches = self.batch_cells(batch_radiance)
+            return self._sample(radiance), batches.var(axis=0, ddof=1) / batches.shape[0]
+        if self.cell_weights is None:
+            return radiance, (None if variance is None else np.asarray(variance, dtype=np.float64))
+        return self._sample(radiance), (None if variance is None else self._sample(variance, squared=True))
+
+    def batch_cells(self, batch_radiance) -> np.ndarray:
+        """A render's per-batch images (shape (batches, rows, cols) of photosites) on this grid.
+
+        Sampling is linear, so the batches' mean and variance on the grid are those of the
+        sampled batches (what :meth:`cells_from_render` and the jackknife of
+        ``fitting.optimise.ForwardModel.log_likelihood_stderr`` use).
+        """
+        return self._sample(np.asarray(batch_radiance, dtype=np.float64))
+
+    def _sample(self, a: np.ndarray, squared: bool = False) -> np.ndarray:
+        """Photosite images (any leading axes) to cells with ``cell_weights`` (squared for variances)."""
+        if self.cell_weights is None:
+            return np.asarray(a, dtype=np.float64)
+        rows, cols = self.shape
+        w = self.cell_weights * self.cell_weights if squared else self.cell_weights
+        a = np.asarray(a, dtype=np.float64).reshape(*np.shape(a)[:-2], rows, 2, cols, 2)
+        sites = (a[..., 0, :, 0], a[..., 0, :, 1], a[..., 1, :, 0], a[..., 1, :, 1])
+        return sum(wk * site for wk, site in zip(w, sites))
 
     def save(self, path) -> Path:
         """Write to one ``.npz`` file (arrays, and the metadata as JSON)."""

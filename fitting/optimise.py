@@ -242,11 +242,12 @@ class ForwardModel:
         batches = render.batch_radiance
         if batches is None or len(batches) < 3:
             return 0.0
+        cells = m.batch_cells(batches)
         values = []
-        for k in range(len(batches)):
-            rest = np.delete(batches, k, axis=0)
-            image, variance = m.cells_from_render(rest.mean(axis=0), None, rest)
-            values.append(self._likelihood(image, variance).log_likelihood)
+        for k in range(len(cells)):
+            rest = np.delete(cells, k, axis=0)
+            variance = rest.var(axis=0, ddof=1) / rest.shape[0]
+            values.append(self._likelihood(rest.mean(axis=0), variance).log_likelihood)
         values = np.array(values)
         if np.any(values <= -1e299):
             return 0.0

@@ -297,7 +297,7 @@ def _optimum_and_correlation(model: ForwardModel, values, photons: int, seed: in
     # render's block-sum variance is subtracted, and the less of it there is, the less noise that adds
     like, render = model.score(values, CORRELATION_PHOTONS_FACTOR * photons, seed + 3001, weighted=False)
     image, _ = m.cells_from_render(render.radiance)
-    batches = np.array([m.cells_from_render(b)[0] for b in render.batch_radiance])
+    batches = m.batch_cells(render.batch_radiance)
     dx, dy = like.nuisance[-2:] if len(like.nuisance) >= 3 else (0.0, 0.0)
     if dx or dy:
         image = bilinear_shift(image, dx, dy)
