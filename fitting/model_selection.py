@@ -51,8 +51,8 @@ from typing import Callable
 
 from acquisition.measurement import Measurement
 from renderer.phase.families import FAMILIES, family
-from fitting.optimise import (FitResult, FitSettings, continue_fit, fit_family, global_fit, polish_fit,
-                              refine_verification)
+from fitting.optimise import (POLISH_TARGET_SHARE, FitResult, FitSettings, continue_fit, fit_family, global_fit,
+                              polish_fit, refine_verification)
 
 __all__ = ["FitReport", "fit_families", "DISTINGUISHABLE_BIC", "REFINE_ROUNDS", "RACE_MIN_REFINED",
            "RACE_GAIN_FACTOR"]
@@ -104,6 +104,21 @@ class FitReport:
     def not_refined(self) -> list:
         """Families the race left at their global optimum (:func:`_race`)."""
         return [e["family"] for e in self.families if e.get("status", {}).get("local", {}).get("skipped")]
+
+    @property
+    def noisy_best(self) -> float | None:
+        """The winner's render-noise share after its polish, when still over ``POLISH_TARGET_SHARE``.
+
+        Then the polish reached its photon cap with renders noisier than the data, and the best
+        fit's C-bar and D_C may be off by more than the data's noise (more photons,
+        ``FitSettings.photons``, fix it); None otherwise.
+        """
+        for entry in self.families:
+            if entry["family"] == self.best["family"]:
+                share = entry.get("status", {}).get("polish_share")
+                if share is not None and share > POLISH_TARGET_SHARE:
+                    return float(share)
+        return None
 
     def to_json(self) -> str:
         return json.dumps(asdict(self))

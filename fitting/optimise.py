@@ -12,15 +12,18 @@ three stages with a growing photon budget:
    photons, relative tolerance ``xtol_rel`` on the unit coordinates and at
    most ``local_evaluations`` renders;
 3. **polish** (``polish=True``, and for the winner of ``fitting.model_selection``):
-   when a render at the local optimum is much noisier than the data
-   (``POLISH_NOISE_SHARE``), the local search again from there with photons
-   grown 4x until it is not (``POLISH_TARGET_SHARE``; ``POLISH_MAX_GROWTH``
-   times at most). A sharp lobe (wax HG g = 0.9, whose phase function peaks
-   190x above isotropic) makes rare bright spikes in a render, and a search
-   on renders far noisier than the data follows them: wax hg:0.9, g fitted
-   0.876 with the local stage's 120k photons (render variance 40-80x the
-   data's), 0.895-0.898 at 1.92M (2-3x). Only the answer pays for it: the
-   losing families' log-likelihoods are far enough apart without it;
+   when a render at the local optimum is noisier than the data (its
+   variance over ``POLISH_NOISE_SHARE`` = 2 times the data's), the local
+   search again from there with photons grown 4x until it is not
+   (``POLISH_TARGET_SHARE``; ``POLISH_MAX_GROWTH`` times at most; the status
+   keeps the final ``polish_share``, and ``FitReport.noisy_best`` flags a
+   winner still above it). With common random numbers a search on renders
+   noisier than the data follows their noise, and a sharp lobe (wax HG
+   g = 0.9, whose phase function peaks 190x above isotropic) makes rare
+   bright spikes: on the bundled soap_hg sample g 0.489 at a share of 6.5,
+   0.4991 polished; wax_hg g 0.8947 still 11x noisier at 1.92M photons,
+   0.8996 at 7.68M. Only the answer pays for it: the losing families'
+   log-likelihoods are far enough apart without it;
 4. **verification**: a fresh render (new seed) with ``VERIFY_PHOTONS_FACTOR``
    x the photons at the optimum (:func:`verify_fit`); its log-likelihood,
    with the data's variance alone as weights, is the one reported, with its
@@ -166,11 +169,13 @@ FIT_TRACER_OVERRIDES = {"deposit_floor": 0.0}
 LOCAL_PHOTONS_FACTOR = 4
 #: Polish (module docstring) when the render's variance at the local optimum exceeds this multiple
 #: of the data's (median over the glow, :meth:`ForwardModel.render_noise_share`); the polish's
-#: photons grow 4x until it is at most ``POLISH_TARGET_SHARE``, ``POLISH_MAX_GROWTH`` times at most.
-#: Measured share at 120k / 480k / 1.92M photons: soap hg:0.5 4 / 1 / 0.2 (256 x 256: 10 / 2 / 0.5);
-#: wax hg:0.9 38 / 8 / 1.7; wax vmf:10 31 / 8 / 2.
-POLISH_NOISE_SHARE = 8.0
-POLISH_TARGET_SHARE = 4.0
+#: photons grow 4x until it is at most ``POLISH_TARGET_SHARE``, ``POLISH_MAX_GROWTH`` times at most
+#: (more photons: a larger ``FitSettings.photons``). Measured on the bundled samples (192 x 192
+#: photosites, truths of 16M-64M photons) at the default budget: soap_hg's local optimum at a share
+#: of 6.5 had g 0.489, polished (480k photons, share 1.7) 0.4991; wax hg:0.9 is 11x noisier than
+#: the data even at 1.92M photons (g 0.8947, D_C off by 0.068), at 7.68M 2.6x (g 0.8996).
+POLISH_NOISE_SHARE = 2.0
+POLISH_TARGET_SHARE = 2.0
 POLISH_MAX_GROWTH = 2
 #: Photons of the verification render, in multiples of ``FitSettings.photons``.
 VERIFY_PHOTONS_FACTOR = 16

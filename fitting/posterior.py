@@ -45,8 +45,9 @@ family's log-likelihood around the optimum):
    longer than 50 integrated autocorrelation times and tau changed by less
    than 5 % (or ``max_steps``); tau, the acceptance fraction and the
    effective sample size are reported;
-4. **forward-model error**: the chain is moved to the mean of the
-   realisations' optima, the better estimate of the noise-free optimum, and
+4. **forward-model error**: the chain is moved so that its peak (highest
+   surrogate value) sits at the mean of the realisations' optima, the better
+   estimate of the noise-free optimum, and
    every sample is convolved with the error of that mean: a multivariate
    Student t with the sample covariance / K and K - 1 degrees of freedom
    (the covariance is itself estimated from K). Without this step the
@@ -191,17 +192,15 @@ def _profile_optimum(log_l, x0, step, iterations: int, points: int) -> np.ndarra
 
 
 def _forward_model_error(optima) -> tuple[np.ndarray, np.ndarray]:
-    """(shift, covariance) of the optimum over independent render realisations.
+    """(mean, covariance) of the optimum over independent render realisations.
 
-    ``optima`` holds the optimum of each realisation (rows, unit box); row 0
-    is the one the chain was sampled on. The mean over
-    the realisations is the better estimate of the noise-free optimum: the
-    shift is it minus row 0. The sample covariance (ddof 1) is the
-    forward-model error of one realisation's optimum.
+    ``optima`` holds the optimum of each realisation (rows, unit box). Their
+    mean is the better estimate of the noise-free optimum; the sample
+    covariance (ddof 1) is the forward-model error of one realisation's optimum.
     """
     optima = np.atleast_2d(optima)
     cov = np.atleast_2d(np.cov(optima, rowvar=False, ddof=1))
-    return optima.mean(axis=0) - optima[0], cov
+    return optima.mean(axis=0), cov
 
 
 def _student_t_draws(rng, cov, dof: int, n: int) -> np.ndarray:
@@ -344,7 +343,7 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
         optima.append(_profile_optimum(lambda x, s=seed_k: log_l(x, s), start, steps,
                                        PROFILE_ITERATIONS, PROFILE_POINTS))
     optima = np.array(optima)
-    shift, mc_cov = _forward_model_error(optima)
+    centre, mc_cov = _forward_model_error(optima)
     mc_sigma = np.sqrt(np.diag(mc_cov))
     x0 = optima[0]
 
@@ -408,8 +407,9 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
                 converged = True
                 break
             tau_old = tau
-        chain = sampler.get_chain(discard=int(2 * np.max(tau)) + 1, flat=True,
-                                  thin=max(int(np.max(tau) / 2), 1))
+        kept = dict(discard=int(2 * np.max(tau)) + 1, flat=True, thin=max(int(np.max(tau) / 2), 1))
+        chain = sampler.get_chain(**kept)
+        chain_log_prob = sampler.get_log_prob(**kept)
         at_wall = np.mean((chain - box_lo < 0.02 * span) | (box_hi - chain < 0.02 * span), axis=0)
         grow = (at_wall > 0.02) & ((box_lo > 1e-5) | (box_hi < 1 - 1e-5))
         if not grow.any() or attempt == 2:
@@ -419,7 +419,11 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
         scale = np.where(grow, np.minimum(2.0 * scale, 0.5), scale)
         notes.append(f"design box enlarged along {[family.names[i] for i in np.where(grow)[0]]}")
 
-    # 4. the chain moves to the realisations' mean optimum and is widened by that mean's error
+    # 4. the chain's peak moves to the realisations' mean optimum, and the chain is widened by
+    # that mean's error. The peak, not realisation 0's optimum: on a render noisy next to the data
+    # the surrogate through the design peaks off that profile optimum (soap_hg at 2k photons: by
+    # 0.02 in g, and the 95 % interval missed all five realisations' optima)
+    shift = centre - chain[int(np.argmax(chain_log_prob))]
     chain = chain + shift + _student_t_draws(rng, mc_cov / MC_REALISATIONS, MC_REALISATIONS - 1, len(chain))
     chain = np.clip(chain, 1e-9, 1 - 1e-9)
     forward_model_sigma = {n: float(v) for n, v in zip(family.names, mc_sigma)}

@@ -64,13 +64,13 @@ class Sample:
 
 
 SAMPLES = (
-    Sample("soap_hg", "hg:0.5", SOAP, 600_000, 1, "soap-like, Henyey-Greenstein g = 0.5"),
-    Sample("soap_vmf", "vmf:2", SOAP, 600_000, 2, "soap-like, von Mises-Fisher kappa = 2"),
-    Sample("wax_hg", "hg:0.9", WAX, 1_500_000, 3, "wax-like, Henyey-Greenstein g = 0.9"),
-    Sample("wax_vmf", "vmf:10", WAX, 1_000_000, 4, "wax-like, forward von Mises-Fisher kappa = 10"),
-    Sample("wax_mix", "0.9*vmf:25+0.1*hg:-0.3", WAX, 1_000_000, 5,
+    Sample("soap_hg", "hg:0.5", SOAP, 16_000_000, 1, "soap-like, Henyey-Greenstein g = 0.5"),
+    Sample("soap_vmf", "vmf:2", SOAP, 16_000_000, 2, "soap-like, von Mises-Fisher kappa = 2"),
+    Sample("wax_hg", "hg:0.9", WAX, 64_000_000, 3, "wax-like, Henyey-Greenstein g = 0.9"),
+    Sample("wax_vmf", "vmf:10", WAX, 64_000_000, 4, "wax-like, forward von Mises-Fisher kappa = 10"),
+    Sample("wax_mix", "0.9*vmf:25+0.1*hg:-0.3", WAX, 64_000_000, 5,
            "wax-like, forward vMF lobe and a backward HG lobe (Sec. 5)"),
-    Sample("soap_hg_no_entry", "hg:0.5", SOAP, 600_000, 1,
+    Sample("soap_hg_no_entry", "hg:0.5", SOAP, 16_000_000, 1,
            "soap_hg's render, sidecar without camera.entry_px (entry point to be found)",
            include_entry_px=False, same_render_as="soap_hg"),
 )
@@ -79,7 +79,9 @@ SAMPLES = (
 def make_samples(out: Path, photons: int | None = None) -> list[dict]:
     """Write every sample into ``out`` (``photons``, if given, for every sample); one row each."""
     out.mkdir(parents=True, exist_ok=True)
-    settings_of = {s.name: TracerSettings(photons=photons or s.photons, seed=s.seed) for s in SAMPLES}
+    # no roulette on small deposits (it keeps an image unbiased but makes its dim pixels spiky)
+    settings_of = {s.name: TracerSettings(photons=photons or s.photons, seed=s.seed, deposit_floor=0.0)
+                   for s in SAMPLES}
     renders, rows = {}, []
     for sample in SAMPLES:
         medium = Medium(*sample.coefficients, parse_phase(sample.phase))
@@ -152,7 +154,7 @@ def readme(rows: list[dict], load_average: float) -> str:
         total += size
         render_seconds = "(reused)" if s.same_render_as else f"{acq.render.seconds:.1f}"
         rel = acq.render_relative_stderr
-        noise = f"{100 * rel['median_lit_pixels']:.0f} % / {100 * rel['median_brightest_tenth']:.0f} %"
+        noise = f"{100 * rel['median_lit_pixels']:.1f} % / {100 * rel['median_brightest_tenth']:.1f} %"
         lines.append(
             f"| `{s.name}` | {s.material} | `{s.phase}` | {acq.medium.phase.mean_cosine:.4f} | "
             f"{s.coefficients[0]:g}, {s.coefficients[1]:g} | {acq.render.photons} | "

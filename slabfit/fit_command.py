@@ -33,7 +33,7 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     from acquisition.load import load_measurement
-    from slabfit.fit_pipeline import check_fit_request, fit_photo, parse_family_list, write_report
+    from slabfit.fit_pipeline import check_fit_request, fit_photo, noisy_best_message, parse_family_list, write_report
 
     names = parse_family_list(args.family)
     measurement = load_measurement(args.photo)
@@ -71,6 +71,8 @@ def run(args) -> int:
     if report.indistinguishable:
         print(f"the data cannot tell {best['family']} from: {', '.join(report.indistinguishable)} "
               "(dBIC < 10 + 2 x its Monte Carlo error)")
+    if report.noisy_best is not None:
+        print(f"warning: {noisy_best_message(report.noisy_best, args.photons)}")
     if report.shape_agrees is False:
         print(f"warning: the contours look {report.shape_class} but {best['family']} predicts "
               f"{report.predicted_shape_class}")

@@ -137,6 +137,13 @@ def fit_photo(measurement, names: list[str], *, fit_medium: bool = False, photon
     return FitOutcome(report=report, contours=contours, posterior=post)
 
 
+def noisy_best_message(share: float, photons: int) -> str:
+    """What to say when the winner's renders stayed noisier than the data (``FitReport.noisy_best``)."""
+    return (f"the best fit's renders are still {share:.0f}x noisier than the data after the polish "
+            f"(its photon cap): C-bar and D_C may be off by more than the data's noise; rerun with "
+            f"--photons {4 * int(photons)}")
+
+
 def write_report(path, measurement, outcome: FitOutcome, photons: int, title: str | None = None) -> Path:
     """The self-contained HTML report of ``outcome`` (``slabfit.report``); needs contours."""
     from slabfit.report import write_fit_report

@@ -24,6 +24,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy import ndimage  # noqa: E402
 
+from slabfit.fit_pipeline import noisy_best_message  # noqa: E402
 from slabfit.plots import plot_contours, plot_polar  # noqa: E402
 
 __all__ = ["write_fit_report"]
@@ -209,6 +210,9 @@ def write_fit_report(path, measurement, contour_report, fit_report, posterior=No
     if fit_report.not_refined:
         parts.append("<p>Not refined (their global optima trail too far to win; log L at the global optimum): "
                      + html.escape(", ".join(fit_report.not_refined)) + ".</p>")
+    if fit_report.noisy_best is not None:
+        parts.append("<p><b>Warning</b>: " + html.escape(noisy_best_message(fit_report.noisy_best,
+                                                                             render_photons // 16)) + ".</p>")
     if fit_report.indistinguishable:
         parts.append(f"<p>The data cannot tell {html.escape(best['family'])} from "
                      f"{html.escape(', '.join(fit_report.indistinguishable))} (&Delta;BIC &lt; 10).</p>")

@@ -114,3 +114,20 @@ def test_the_race_skips_the_local_stage_of_a_family_that_cannot_win(monkeypatch)
     assert report.not_refined == ["hg+hg"]
     assert report.best["family"] == "hg"
     assert [e["family"] for e in report.families] == ["hg", "vmf", "hg+iso", "vmf+iso", "hg+hg"]
+
+
+def test_a_winner_whose_renders_stay_noisier_than_the_data_is_flagged(stand_in_fits, monkeypatch):
+    # the polish reached its photon cap with the renders still 11x noisier than the data (wax_hg
+    # at the default budget): the report says so and what to do; under POLISH_TARGET_SHARE it is quiet
+    from fitting.optimise import POLISH_TARGET_SHARE
+    from slabfit.fit_pipeline import noisy_best_message
+
+    measurement = load_measurement(SAMPLES / "soap_hg.dng")
+    for share, flagged in ((11.0, True), (0.5 * POLISH_TARGET_SHARE, False)):
+        monkeypatch.setattr(selection, "polish_fit", lambda m, fam, result, settings=None, progress=None, s=share:
+                            replace(result, status=dict(result.status, polish_share=s)))
+        report = fit_families(measurement, ["hg", "vmf"])
+        assert report.best["family"] == "hg"
+        assert (report.noisy_best == 11.0) if flagged else (report.noisy_best is None)
+    assert "11x noisier than the data" in noisy_best_message(11.0, 30_000)
+    assert "--photons 120000" in noisy_best_message(11.0, 30_000)

@@ -35,8 +35,8 @@ def test_student_t_draws_have_the_scale_matrix_times_dof_over_dof_minus_two():
 
 def test_forward_model_error_is_the_mean_and_scatter_of_the_realisations():
     optima = np.array([[0.0, 0.0], [0.02, -0.01], [0.04, 0.01], [0.02, 0.0]])
-    shift, cov = _forward_model_error(optima)
-    np.testing.assert_allclose(shift, [0.02, 0.0])
+    centre, cov = _forward_model_error(optima)
+    np.testing.assert_allclose(centre, [0.02, 0.0])
     np.testing.assert_allclose(cov, np.cov(optima, rowvar=False))
 
 
@@ -44,14 +44,14 @@ def test_forward_model_error_is_the_mean_and_scatter_of_the_realisations():
 def test_posterior_forward_model_error_matches_the_scatter_of_independent_renders():
     # one render's optimum moves with its noise realisation; the posterior's estimate of that
     # scatter (local runs in 5 realisations) is checked against a second estimator: the vertex of a
-    # least-squares parabola through a 13-point profile (+-0.03 in g), in 8 further seeds
+    # least-squares parabola through a 13-point profile (+-0.02 in g), in 8 further seeds
     measurement = load_measurement(SAMPLES / "soap_hg.dng")
-    settings = FitSettings(photons=2_000, global_evaluations=6, local_evaluations=6)
+    settings = FitSettings(photons=8_000, global_evaluations=6, local_evaluations=6)
     fit = fit_family(measurement, family("hg"), settings)
     post = sample_posterior(measurement, family("hg"), fit, settings, max_steps=2_000)
     model = ForwardModel(measurement, family("hg"))
     g0 = post.median["g"]
-    grid = g0 + np.linspace(-0.03, 0.03, 13)
+    grid = g0 + np.linspace(-0.02, 0.02, 13)
     vertices = []
     for k in range(8):
         ll = [model.score([g], DESIGN_PHOTONS_FACTOR * settings.photons, 500 + k)[0].log_likelihood for g in grid]
@@ -60,9 +60,10 @@ def test_posterior_forward_model_error_matches_the_scatter_of_independent_render
     empirical = float(np.std(vertices, ddof=1))
     estimated = post.forward_model_sigma["g"] * 0.98  # unit box -> g (g in [0, 0.98])
     # two standard deviations from 5 and 8 draws: their ratio is within [0.25, 4] ~99 % of the
-    # time (F distribution, 4 and 7 degrees of freedom); measured 0.0094 against 0.0092-0.018
-    # (the profile's vertex adds its own noise). The sample's truth is not checked: it was
-    # rendered with 600k photons, whose own noise is of the same order
+    # time (F distribution, 4 and 7 degrees of freedom); measured 0.0032 against 0.0039. The
+    # budget and the profile's width matter: at 2k photons, with renders far noisier than the
+    # sample's data, a +-0.03 profile was all render noise (one vertex at -0.05) and a +-0.01
+    # one too narrow for the realisations' scatter
     assert 0.25 < estimated / empirical < 4.0, (estimated, empirical)
 
 
@@ -105,7 +106,10 @@ def test_profile_stencils_span_at_most_the_profile_step_in_mean_cosine(name, val
 def test_the_posterior_divides_the_log_likelihood_by_a_measured_residual_correlation():
     # step 1's check on the soap_hg sample at its truth: the sensor's noise is independent, so no
     # inflation beyond the estimate's noise; the same data with an added noise that is a 2x2 moving sum (correlated, but with
-    # the per-pixel variance the noise model states) inflates by more than 1.5
+    # the per-pixel variance the noise model states) inflates by more than 1.5 (expected: block
+    # sums 13/8 and 65/32 of the stated variance at 2x2 and 4x4; measured 1.79 and 2.14). The render
+    # must not be much noisier than the data: at 60k photons its block variance, subtracted,
+    # swamped the estimate (clean ratios 0.38 +- 0.41 and 0.16 +- 0.84)
     from dataclasses import replace
 
     from scipy import ndimage
@@ -114,11 +118,11 @@ def test_the_posterior_divides_the_log_likelihood_by_a_measured_residual_correla
 
     m = load_measurement(SAMPLES / "soap_hg.dng")
     values = np.array([0.5])
-    _, clean = _optimum_and_correlation(ForwardModel(m, family("hg")), values, 60_000, 1)
+    _, clean = _optimum_and_correlation(ForwardModel(m, family("hg")), values, 240_000, 1)
     assert clean.inflation < 1.0 + 3 * max(clean.stderrs.values())
     rng = np.random.default_rng(3)
     extra = ndimage.uniform_filter(rng.normal(size=m.signal.shape), 2) * 2.0 * np.sqrt(m.variance)
     noisy = replace(m, signal=m.signal + extra, variance=2.0 * m.variance)
-    log_l, correlation = _optimum_and_correlation(ForwardModel(noisy, family("hg")), values, 60_000, 1)
+    log_l, correlation = _optimum_and_correlation(ForwardModel(noisy, family("hg")), values, 240_000, 1)
     assert correlation.inflation > 1.5 and correlation.ratios[4] > 1.5
     assert np.isfinite(log_l)
