@@ -38,29 +38,31 @@ def test_quiet_renders_are_not_polished():
     assert "polish" not in fit.status and fit.status["polish_share"] <= POLISH_NOISE_SHARE
 
 
-#: (sample, FitSettings.photons): the default budget where it meets the accuracy, else the least
-#: measured that does (the polish's photon cap is 64x ``photons``: README, fitting.optimise)
-ACCURACY_CASES = [("soap_hg", 30_000), ("soap_vmf", 30_000), ("wax_vmf", 30_000)]
+#: (sample, POLISH_MAX_GROWTH): the default polish cap where it meets the accuracy, else the least
+#: measured that does (each growth is 4x the photons: README, fitting.optimise)
+ACCURACY_CASES = [("soap_hg", 2), ("soap_vmf", 2), ("wax_vmf", 2)]
 if FULL:
-    ACCURACY_CASES += [("wax_hg", 120_000), ("wax_mix", 120_000)]
+    ACCURACY_CASES += [("wax_hg", 3), ("wax_mix", 3)]
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name,photons", ACCURACY_CASES)
-def test_a_fit_meets_the_issues_accuracy_on_the_samples(name, photons):
+@pytest.mark.parametrize("name,growth", ACCURACY_CASES)
+def test_a_fit_meets_the_issues_accuracy_on_the_samples(name, growth, monkeypatch):
     # issue 5: |C-bar - truth| <= 0.02 and |D_C - truth| <= 0.05 on synthetic DNGs of soap- and
-    # wax-like slabs, each fitted with its own family. Measured at the default budget (30k):
-    # soap_hg 0.0009 / 0.0008, soap_vmf 0.0029 / 0.0020, wax_vmf 0.0005 / 0.0052; wax_hg
-    # 0.0053 / 0.068 and wax_mix 0.0036 / 0.096 miss D_C there (their renders stay 6-11x noisier
-    # than the data at the polish's cap), and with a 4x higher cap meet it: wax_hg 0.0004 / 0.005,
-    # wax_mix 0.0012 / 0.010. SLABFIT_SLOW=full runs those two (5-10 minutes each).
+    # wax-like slabs, each fitted with its own family at the default budget. Measured: soap_hg
+    # 0.0009 / 0.0008, soap_vmf 0.0029 / 0.0020, wax_vmf 0.0005 / 0.0052; wax_hg 0.0053 / 0.068
+    # and wax_mix 0.0036 / 0.096 miss D_C (their renders stay 6-11x noisier than the data at the
+    # polish's cap of 1.92M photons) and with the cap 4x higher meet it: wax_hg 0.0004 / 0.005
+    # (185 s), wax_mix 0.0012 / 0.010 (10 minutes). SLABFIT_SLOW=full runs those two.
     import json
 
+    import fitting.optimise as optimise
     from renderer.phase import parse_phase
     from renderer.phase.families import family_of
 
+    monkeypatch.setattr(optimise, "POLISH_MAX_GROWTH", growth)
     truth = parse_phase(json.loads((SAMPLES / f"{name}.truth.json").read_text())["phase"])
     fam, _ = family_of(truth)
-    fit = fit_family(load_measurement(SAMPLES / f"{name}.dng"), family(fam.name), FitSettings(photons=photons))
+    fit = fit_family(load_measurement(SAMPLES / f"{name}.dng"), family(fam.name), FitSettings())
     assert abs(fit.mean_cosine - truth.mean_cosine) <= 0.02
     assert abs(fit.D_C - truth.D_C) <= 0.05
