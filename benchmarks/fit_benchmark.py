@@ -1,7 +1,7 @@
 """Fitting: run time against error, the all-families time, and posterior coverage (issue 5).
 
 Truths are synthetic acquisitions written for this benchmark with many more
-photons than any fit uses (``TRUTH_PHOTONS``), so the truth's own render
+photons than any fit uses (``TRUTH_PHOTONS``, by medium), so the truth's own render
 noise is small next to what is measured. Written to
 ``benchmarks/results/fit.md`` (+ ``fit.json``, ``fit.png``):
 
@@ -56,7 +56,10 @@ RESULTS = ROOT / "benchmarks" / "results"
 MEDIA = {"soap": (0.99, 0.01), "wax": (1.96, 0.04)}
 TRUTHS = [("soap", "hg:0.5"), ("soap", "vmf:2"), ("wax", "hg:0.9"), ("wax", "vmf:10"),
           ("wax", "0.9*vmf:25+0.1*hg:-0.3")]
-TRUTH_PHOTONS = 8_000_000
+#: Photons of the truths by medium: a wax truth needs 4x a soap one's for the same render noise
+#: (its sharp lobes); 8M for both, before, left the wax truths ~18 % Monte Carlo noise per photosite,
+#: which the ingest's noise model counts as the data's noise. No deposit roulette (smooth images).
+TRUTH_PHOTONS = {"soap": 16_000_000, "wax": 64_000_000}
 BUDGETS = [(4_000, 8), (8_000, 12), (16_000, 20), (32_000, 30)]
 
 
@@ -64,12 +67,13 @@ def _load() -> float:
     return os.getloadavg()[0]
 
 
-def _truth(folder: Path, medium: str, spec: str, shape=(128, 128), pitch=0.2, seed=0, photons=TRUTH_PHOTONS):
+def _truth(folder: Path, medium: str, spec: str, shape=(128, 128), pitch=0.2, seed=0, photons=None):
     s, a = MEDIA[medium]
     scene = SlabScene(image_shape=shape, pixel_pitch_mm=pitch)
     name = f"{medium}_{spec.replace('*', 'x').replace(':', '').replace('+', '_')}_{seed}"
     acq = write_synthetic_acquisition(folder / f"{name}.dng", scene, Medium(s, a, parse_phase(spec)),
-                                      TracerSettings(photons=photons, seed=seed + 7), seed=seed + 1000)
+                                      TracerSettings(photons=photons or TRUTH_PHOTONS[medium], seed=seed + 7,
+                                                     deposit_floor=0.0), seed=seed + 1000)
     return folder / f"{name}.dng", acq
 
 
@@ -148,13 +152,21 @@ def _median(rows, key):
     return float(np.median([r[key] for r in rows])) if rows else float("nan")
 
 
+def _photons_text(photons) -> str:
+    """``8,000,000`` or ``soap 16,000,000, wax 64,000,000``."""
+    if isinstance(photons, dict):
+        return ", ".join(f"{medium} {n:,}" for medium, n in photons.items())
+    return f"{photons:,}"
+
+
 def write(results: dict) -> None:
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / "fit.json").write_text(json.dumps(results, indent=1) + "\n")
     lines = ["# Fitting: run time against error", "",
              f"Written by `benchmarks/fit_benchmark.py` on {results['date']} (commit `{results['commit']}`), "
-             f"{os.cpu_count()} cores; truths rendered with {TRUTH_PHOTONS:,} photons (128 x 128 px of 0.2 mm "
-             "unless stated). The machine is shared: the load average is recorded per row; quote medians."
+             f"{os.cpu_count()} cores; truths rendered with "
+             + "; ".join(f"{section}: {_photons_text(n)}" for section, n in results["truth_photons"].items())
+             + " photons (128 x 128 px of 0.2 mm unless stated). The machine is shared: the load average is recorded per row; quote medians."
              + (f" Rerun at this commit: {', '.join(results['sections_rerun'])}; the other sections are from "
                 f"commit `{results['other_sections_from']}`." if results.get("sections_rerun") else ""), "",
              "## Own family, budgets doubling", "",
@@ -250,6 +262,9 @@ def main(argv=None) -> int:
             results["coverage"] = coverage(folder, args.coverage)
         else:
             results["coverage"] = previous.get("coverage", [])
+    before = previous.get("truth_photons", {k: 8_000_000 for k in ("time", "families", "coverage")})
+    results["truth_photons"] = {k: (dict(TRUTH_PHOTONS) if k in sections else before.get(k, 8_000_000))
+                                for k in ("time", "families", "coverage")}
     if args.only:
         results["sections_rerun"] = sorted(sections)
         results["other_sections_from"] = previous.get("commit", "?")
