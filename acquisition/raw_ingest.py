@@ -32,7 +32,9 @@ Steps (spec, *Sensor*):
    neighbourhood, in one colour plane only: a real bright feature such as
    the laser spot stands out in every plane) invalidate their cell.
 7. **Registration**: from the sidecar when it gives the entry point, else
-   measured (``acquisition.registration``).
+   measured (``acquisition.registration``) on the green photosites at full
+   resolution, saturated photosites as censored data
+   (:func:`register_photosites`).
 
 Errors (:class:`~acquisition.measurement.AcquisitionError`, one line each):
 not a RAW file, a truncated or corrupt one, an unsupported format, a
@@ -78,6 +80,49 @@ def neighbour_level(signal: np.ndarray, valid: np.ndarray, sigma_cells: float = 
     total = ndimage.convolve(np.where(valid, signal, 0.0), kernel, mode="constant")
     norm = ndimage.convolve(mask, kernel, mode="constant")
     return np.where(norm > 1e-3 * kernel.sum(), total / np.maximum(norm, 1e-300), signal)
+
+
+def register_photosites(signal, cfa, green_sites, site_response, near_white, clip_dn, hot_sites, noise,
+                        entry_px=None, travel_direction_px=None):
+    """Register the glow on the photosites (module docstring, step 7); coordinates in photo pixels.
+
+    The entry edge of a sharp glow is a pixel or two wide, under a 2x2 cell:
+    it is fitted on the green photosites at full resolution (the others
+    interpolated from their four green neighbours for the geometry). A
+    saturated photosite of any colour is censored data, its green-equivalent
+    signal at least ``(clip - offset) / r`` (``clipped_at`` of
+    :func:`acquisition.registration.register`): the laser spot is often
+    saturated, and it hides the very edge that marks the entry point (on the
+    ``soap_hg_no_entry`` sample the spot is clipped from the entry to 7 px
+    ahead; fitted on cells without the censored pixels the entry point came
+    out 1.05 px ahead). Unlike the fit's cells (step 6), the neighbours of a
+    saturated photosite stay data here: a guard ring would blank the very
+    pixel or two where the edge rises out of the clipped spot (on the
+    ``wax_hg`` sample a one-photosite ring put the entry 0.8 px behind, with
+    a stated uncertainty of 0.26 px), and the sensor is linear up to the
+    clipping level.
+
+    Parameters
+    ----------
+    signal, cfa : ndarray
+        DN above black (dark frame removed) and the raw DN, per photosite.
+    green_sites, near_white, hot_sites : ndarray of bool
+        Green photosites; those at or above ``clip_dn``; those of hot cells.
+    site_response : ndarray
+        Each photosite's relative response at the laser wavelength (green 1).
+    noise : NoiseModel
+        Photosite variance against signal.
+    """
+    k = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 1.0], [0.0, 1.0, 0.0]])
+    green = np.where(green_sites, signal, 0.0)
+    around = ndimage.convolve(green, k, mode="mirror") / np.maximum(
+        ndimage.convolve(green_sites.astype(float), k, mode="mirror"), 1.0)
+    plane = np.where(green_sites, signal, around)  # the green plane at every photosite
+    valid = ~(near_white | hot_sites)
+    variance = noise.variance(np.maximum(neighbour_level(plane, valid), 0.0))
+    clipped_at = np.where(near_white, (clip_dn - (cfa - signal)) / site_response, np.nan)
+    return register(plane, variance=variance, mask=valid, entry_px=entry_px,
+                    travel_direction_px=travel_direction_px, clipped_at=clipped_at, measured=green_sites)
 
 
 def _rawpy_error_types():
@@ -192,15 +237,17 @@ def read_raw(path, sidecar: Sidecar | None = None, dark_frame=None) -> Measureme
     if glow.any() and saturation_fraction > SATURATION_FRACTION_MAX:
         raise _saturated(path, saturation_fraction, "glow")
     pitch = 2.0 * sidecar.camera.pixel_pitch_mm
-    entry = None
-    if sidecar.camera.entry_px is not None:
-        entry = tuple((np.asarray(sidecar.camera.entry_px, float) - 0.5) / 2.0)
+    entry = sidecar.camera.entry_px
     direction = sidecar.laser.travel_direction_px if (explicit_direction or entry is not None) else None
+    site_response = np.tile(r.reshape(2, 2), (rows // 2, cols // 2))
+    hot_sites = np.repeat(np.repeat(hot, 2, axis=0), 2, axis=1)
     try:
-        registration = register(estimate, variance=variance, mask=valid, entry_px=entry,
-                                travel_direction_px=direction)
+        registration = register_photosites(signal, cfa, green_sites, site_response, near_white,
+                                           _NEAR_SATURATION * white, hot_sites, noise,
+                                           entry_px=entry, travel_direction_px=direction)
     except RegistrationError as err:
         raise AcquisitionError(f"{path.name}: {err}") from None
+    registration = registration.to_grid(2.0, 0.5)  # photo pixels -> cells
     return Measurement(
         kind="raw", signal=estimate, variance=variance, valid=valid, band=None, levels=None,
         pixel_pitch_mm=pitch, grid_scale=2.0, grid_offset=0.5, registration=registration,

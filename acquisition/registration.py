@@ -11,14 +11,22 @@ measurable without a model of the medium:
   the single-scattered glow forward).
 * Along that line, single scattering makes a sharp rising edge at the entry
   point: behind it (x < 0) there is only multiply scattered light, ahead of
-  it the beam's glow decays as exp(-x / l). The line profile is fitted with
-  an exponentially modified Gaussian (the edge blurred by the beam and the
-  optics, width s) on a smooth quadratic background,
+  it the beam's glow decays as exp(-x / l). The pixels within
+  ``STRIP_HALF_WIDTH_PX`` of the line are fitted, each at its own distance x
+  along it and v across it, with an exponentially modified Gaussian (the
+  edge blurred by the beam and the optics, width s) averaged over the pixel,
+  on a smooth quadratic background,
 
-      I(x) = A * EMG(x - x0; s, l) + b0 + b1 x + b2 x^2,
+      I(x, v) = [A * EMG(x - x0; s, l) + b0 + b1 x + b2 x^2] * exp(-k v^2),
 
   and x0 is the entry point along the line. Across the line the entry point
   is the symmetry axis itself.
+* A laser spot is usually saturated, and the saturation hides the edge
+  itself. A clipped pixel still says that the glow there is at least the
+  clipping level: such pixels enter the fit as censored data (a Tobit
+  likelihood, ``clipped_at``), which is what pins the edge inside the spot.
+  :func:`acquisition.raw_ingest.register_photosites` registers a RAW photo
+  this way on its green photosites at full resolution.
 
 A glow whose light behind the fitted entry point is a large share of its
 peak has no distinct entry spot (strongly forward vMF lobes: the brightest
@@ -81,6 +89,12 @@ class Registration:
         d["travel_direction_px"] = list(self.travel_direction_px)
         return d
 
+    def to_grid(self, scale: float, offset: float) -> "Registration":
+        """The same registration on a grid whose pixel i lies at ``scale * i + offset`` of this one's."""
+        ex, ey = self.entry_px
+        return Registration(((ex - offset) / scale, (ey - offset) / scale), self.entry_uncertainty_px / scale,
+                            self.travel_direction_px, self.direction_uncertainty_deg, self.source)
+
     @classmethod
     def from_dict(cls, d: dict) -> "Registration":
         d = dict(d)
@@ -102,6 +116,24 @@ def _emg(x, amplitude, x0, s, length):
     value = np.where(positive, np.exp(np.minimum(expo - a_pos * a_pos, 700.0)) * special.erfcx(a_pos),
                      np.exp(np.minimum(expo, 700.0)) * special.erfc(np.minimum(arg, 0.0)))
     return amplitude * 0.5 * value
+
+
+def _emg_pixel(x, amplitude, x0, s, length):
+    """:func:`_emg` averaged over a pixel (a box of width 1 along ``x``).
+
+    A pixel's footprint along a line of any direction (c, s) is the convolution
+    of boxes of widths |c| and |s|, whose variance is always 1/12, that of the
+    unit box; what the box leaves out is absorbed by the Gaussian width ``s``.
+    Through the exponentially modified Gaussian's integral,
+    ``int_-inf^x EMG = amplitude * length * (Phi((x - x0) / s) - EMG_1(x))``.
+    """
+    s_ = abs(s) + 1e-6
+    length_ = abs(length) + 1e-6
+
+    def integral(z):
+        return special.ndtr((z - x0) / s_) - _emg(z, 1.0, x0, s, length)
+
+    return amplitude * length_ * (integral(x + 0.5) - integral(x - 0.5))
 
 
 def _bilinear(image, x, y):
@@ -130,7 +162,8 @@ def _mirror_mismatch(log_image, weight, cx, cy, angle, radius):
 
 def register(image: np.ndarray, variance: np.ndarray | None = None, mask: np.ndarray | None = None,
              entry_px: tuple[float, float] | None = None,
-             travel_direction_px: tuple[float, float] | None = None) -> Registration:
+             travel_direction_px: tuple[float, float] | None = None,
+             clipped_at: np.ndarray | None = None, measured: np.ndarray | None = None) -> Registration:
     """Find the entry point and the travel direction of the laser in a glow image.
 
     Parameters
@@ -144,6 +177,15 @@ def register(image: np.ndarray, variance: np.ndarray | None = None, mask: np.nda
         their neighbourhood for the geometry, never fitted).
     entry_px, travel_direction_px : optional
         Values given by the sidecar; when both are given nothing is measured.
+    clipped_at : ndarray, optional
+        For saturated pixels, the signal (in ``image``'s units) each is known
+        to exceed; NaN elsewhere. The edge fit uses them as censored data: a
+        saturated laser spot hides the entry edge itself, and "at least this
+        bright" is what places the edge inside the spot (module docstring).
+    measured : ndarray of bool, optional
+        The pixels that were measured (default: all); the others are
+        interpolated, used for the geometry, and left out of the edge fit
+        (the green photosites of a Bayer photo, :mod:`acquisition.raw_ingest`).
 
     Returns
     -------
@@ -214,7 +256,9 @@ def register(image: np.ndarray, variance: np.ndarray | None = None, mask: np.nda
         ix_axis, iy_axis = float(ix), float(iy)
 
     if entry_px is None:
-        entry, entry_sigma = _edge_fit(filled, variance, ix_axis, iy_axis, direction, radius, noise, valid)
+        data = valid if measured is None else valid & np.asarray(measured, bool)
+        entry, entry_sigma = _edge_fit(filled, variance, ix_axis, iy_axis, direction, radius, noise, data,
+                                       clipped_at)
         entry_sigma = _check_light_behind(smooth, entry, direction, entry_sigma)
     else:
         entry, entry_sigma = (float(entry_px[0]), float(entry_px[1])), 0.0
@@ -238,6 +282,14 @@ BEHIND_REFUSE = 0.5
 #: Above this the entry point's uncertainty grows by ``BEHIND_SIGMA_PX`` px per unit of excess.
 BEHIND_INFLATE = 0.2
 BEHIND_SIGMA_PX = 40.0
+
+#: Pixels this far (px) either side of the travel line enter the edge fit.
+STRIP_HALF_WIDTH_PX = 1.0
+#: The entry point is searched this far (px) either side of the brightest spot (a saturated spot's
+#: centre is up to ~8 px ahead of the entry at 0.15 mm pixels).
+X0_LIMIT_PX = 12.0
+#: The edge model's error, as a share of the glow's peak (a floor on each pixel's standard deviation).
+MODEL_ERROR_SHARE = 0.03
 
 
 def light_behind_entry(smooth, entry, direction) -> float:
@@ -300,57 +352,85 @@ def _symmetry_angle(log_image, weight, cx, cy, radius, guess):
     return a, sigma, (cx - offset * math.sin(a), cy + offset * math.cos(a))
 
 
-def _edge_fit(image, variance, cx, cy, direction, radius, noise, valid=None):
+def _edge_fit(image, variance, cx, cy, direction, radius, noise, valid=None, clipped_at=None):
     """Entry point from the exponentially modified Gaussian edge along the travel line.
 
-    Samples that touch an invalid (saturated) pixel are left out of the fit.
+    The model is fitted to the pixels themselves (those of ``valid`` within
+    ``STRIP_HALF_WIDTH_PX`` of the line), each at its own distance along the
+    line: resampling the image onto the line first (bilinear interpolation
+    between pixel centres) turns an edge sharper than a pixel into a ramp
+    whose asymmetry moved the fitted entry point forward by up to half a pixel.
+
+    Saturated pixels (finite ``clipped_at``) in the strip are censored data:
+    each adds ``-2 log Phi((model - clip) / sigma)`` to the chi-square (a
+    Tobit likelihood), nothing when the model is well above its clip level,
+    a steep cost when below.
     """
     c, s = direction
+    rows, cols = image.shape
     # the symmetry line passes through the brightest point; refine its offset
-    # across the line by the centroid of the cross profile
+    # across the line by the centroid of the cross profile, the window
+    # recentred on it (a window off centre pulls the centroid towards its own)
     across = np.arange(-6.0, 6.5, 0.5)
-    cross = _bilinear(ndimage.gaussian_filter(image, 1.0), cx - across * s, cy + across * c)
-    cross = np.maximum(cross - cross.min(), 0.0)
-    offset = float(np.sum(across * cross) / max(cross.sum(), 1e-30))
+    smooth = ndimage.gaussian_filter(image, 1.0)
+    offset = 0.0
+    for _ in range(4):
+        d = offset + across
+        cross = _bilinear(smooth, cx - d * s, cy + d * c)
+        cross = np.maximum(cross - cross.min(), 0.0)
+        offset = float(np.clip(np.sum(d * cross) / max(cross.sum(), 1e-30), -3.0, 3.0))
     ox, oy = cx - offset * s, cy + offset * c
-    t = np.arange(-min(radius, 20), min(radius, 20) + 0.25, 0.25)
-    # average three parallel lines 0.5 px apart (less noise, same edge)
-    profile = np.mean([_bilinear(image, ox + t * c - d * s, oy + t * s + d * c) for d in (-0.5, 0.0, 0.5)],
-                      axis=0)
-    if variance is not None:
-        var = np.mean([_bilinear(np.asarray(variance, float), ox + t * c, oy + t * s)], axis=0) / 3.0
-        # a model-error floor of 3 % of the peak: the edge model is not exact,
-        # and without the floor shot-noise weights let the dim tails decide
-        sigma_y = np.sqrt(var + (0.03 * profile.max()) ** 2)
+    half = float(min(radius, 20))
+    reach = half + STRIP_HALF_WIDTH_PX + 1.0
+    ya, yb = max(int(math.floor(oy - reach)), 0), min(int(math.ceil(oy + reach)) + 1, rows)
+    xa, xb = max(int(math.floor(ox - reach)), 0), min(int(math.ceil(ox + reach)) + 1, cols)
+    yy, xx = np.mgrid[ya:yb, xa:xb]
+    u = (xx - ox) * c + (yy - oy) * s
+    v = -(xx - ox) * s + (yy - oy) * c
+    strip = (np.abs(u) <= half) & (np.abs(v) <= STRIP_HALF_WIDTH_PX)
+    usable = strip if valid is None else strip & np.asarray(valid, bool)[ya:yb, xa:xb]
+    if usable.sum() < 12:
+        raise RegistrationError("too much of the laser spot is saturated to find the entry point; "
+                                "lower the exposure or give `camera.entry_px` in the sidecar")
+    t, w = u[usable], v[usable]
+    values = np.asarray(image, float)[ya:yb, xa:xb][usable]
+    if clipped_at is not None:
+        clip = np.asarray(clipped_at, float)[ya:yb, xa:xb]
+        censored = strip & np.isfinite(clip)
+        t_c, w_c, level_c = u[censored], v[censored], clip[censored]
     else:
-        sigma_y = np.full_like(profile, math.hypot(noise / math.sqrt(3.0), 0.03 * profile.max()))
-    keep = np.ones_like(profile, dtype=bool)
-    if valid is not None and not np.all(valid):
-        near_invalid = ndimage.binary_dilation(~np.asarray(valid, bool))
-        for d in (-0.5, 0.0, 0.5):
-            hit = ndimage.map_coordinates(near_invalid.astype(float),
-                                          [oy + t * s + d * c, ox + t * c - d * s], order=0, mode="nearest")
-            keep &= hit < 0.5
-        if keep.sum() < 12:
-            raise RegistrationError("too much of the laser spot is saturated to find the entry point; "
-                                    "lower the exposure or give `camera.entry_px` in the sidecar")
-    t, profile, sigma_y = t[keep], profile[keep], sigma_y[keep]
-    scale = profile.max()
+        t_c = w_c = level_c = np.zeros(0)
+    peak = float(ndimage.gaussian_filter(np.asarray(image, float), 1.0)[ya:yb, xa:xb][strip].max())
+    if variance is not None:
+        var = np.asarray(variance, float)[ya:yb, xa:xb][usable]
+    else:
+        var = np.full_like(values, noise * noise)
+    # a model-error floor of 3 % of the peak: the edge model is not exact,
+    # and without the floor shot-noise weights let the dim tails decide
+    sigma_y = np.sqrt(var + (MODEL_ERROR_SHARE * peak) ** 2)
+    scale = float(values.max())
+    if level_c.size:
+        scale = max(scale, float(level_c.max()))
+        sigma_c = math.sqrt(noise * noise + (MODEL_ERROR_SHARE * peak) ** 2)
 
-    def model(p, x):
-        amp, x0, width, length, b0, b1, b2 = p
-        return _emg(x, amp, x0, width, length) + b0 + b1 * x + b2 * x * x
+    def model(p, t, w):
+        amp, x0, width, length, b0, b1, b2, k = p
+        return (_emg_pixel(t, amp, x0, width, length) + b0 + b1 * t + b2 * t * t) * np.exp(-k * w * w)
 
     def residual(p):
-        return (model(p, t) - profile) / sigma_y
+        r = (model(p, t, w) - values) / sigma_y
+        if not level_c.size:
+            return r
+        z = (model(p, t_c, w_c) - level_c) / sigma_c
+        return np.concatenate([r, np.sqrt(-2.0 * special.log_ndtr(z))])
 
     best = None
     for length0 in (0.5, 2.0, 6.0):
-        p0 = [scale * length0, 0.0, 1.0, length0, 0.1 * scale, 0.0, 0.0]
+        p0 = [scale * length0, 0.0, 1.0, length0, 0.1 * scale, 0.0, 0.0, 0.1]
         try:
             fit = optimize.least_squares(residual, p0, method="trf", x_scale="jac", max_nfev=4000,
-                                         bounds=([0, -6, 0.05, 0.05, -np.inf, -np.inf, -np.inf],
-                                                 [np.inf, 6, 10, 60, np.inf, np.inf, np.inf]))
+                                         bounds=([0, -X0_LIMIT_PX, 0.05, 0.05, -np.inf, -np.inf, -np.inf, 0.0],
+                                                 [np.inf, X0_LIMIT_PX, 10, 60, np.inf, np.inf, np.inf, 0.9]))
         except ValueError:
             continue
         if best is None or fit.cost < best.cost:

@@ -76,7 +76,9 @@ class FitReport:
     best : dict
         The winner: ``family``, ``phase``, ``mean_cosine``, ``D_C``, ``C2``,
         ``parameters`` and ``estimate`` ("optimum": the optimiser's; a posterior,
-        when sampled, makes them its median and keeps the optimum under ``optimum``).
+        when sampled, makes them its median and keeps the optimum under ``optimum``);
+        ``entry_px`` (photo pixels), ``entry_source`` ("fit" when the fit moved a measured
+        entry point, else the registration's source) and ``entry_shift_px`` (:func:`fitted_entry`).
     families : list of dict
         One entry per family: its :class:`FitResult` fields plus ``bic``,
         ``evidence`` (-BIC/2), ``delta_bic`` to the winner and its Monte Carlo
@@ -175,13 +177,32 @@ def fit_families(measurement: Measurement, names: list[str] | None = None, fit_m
     agrees = None if shape_class in (None, "unknown") else (shape_class == predicted)
     return FitReport(
         best={**{k: winner[k] for k in ("family", "phase", "mean_cosine", "D_C", "C2", "parameters")},
-              "estimate": "optimum"},
+              "estimate": "optimum", **fitted_entry(measurement, winner)},
         families=entries,
         indistinguishable=_too_close(entries),
         shape_class=shape_class, predicted_shape_class=predicted, shape_agrees=agrees,
         timings={"total_seconds": time.perf_counter() - started,
                  **{e["family"]: e["seconds"] for e in entries}},
     )
+
+
+def fitted_entry(measurement: Measurement, entry: dict) -> dict:
+    """The entry point as the fit places it, in photo pixels: ``entry_px``, ``entry_source``, ``entry_shift_px``.
+
+    A measured entry point (``acquisition.registration``) moves within its uncertainty with the
+    fit (``fitting.entry_point``): the render that matches the glow best also says where the
+    laser entered, from the whole glow rather than the edge alone. On the bundled samples, with
+    the sidecar's entry point removed, the registration's errors of 0.74 (soap vMF) and 0.23 px
+    (soap HG) became 0.02 and 0.04 px at the truth's phase function. A given entry point is kept.
+    """
+    reg = measurement.registration
+    shift = entry.get("status", {}).get("entry_shift")
+    dx, dy = (0.0, 0.0) if shift is None else (float(shift[0]), float(shift[1]))
+    scale, offset = measurement.grid_scale, measurement.grid_offset
+    x, y = (reg.entry_px[0] + dx) * scale + offset, (reg.entry_px[1] + dy) * scale + offset
+    return {"entry_px": [float(x), float(y)],
+            "entry_source": "fit" if shift is not None else reg.source,
+            "entry_shift_px": [float(dx * scale), float(dy * scale)]}
 
 
 def _race(measurement, families: dict, starts: dict, settings, stage_progress) -> dict:

@@ -14,10 +14,12 @@ three stages with a growing photon budget:
 3. **polish** (``polish=True``, and for the winner of ``fitting.model_selection``):
    when a render at the local optimum is noisier than the data (its
    variance over ``POLISH_NOISE_SHARE`` = 2 times the data's), the local
-   search again from there with photons grown 4x until it is not
-   (``POLISH_TARGET_SHARE``; ``POLISH_MAX_GROWTH`` times at most; the status
-   keeps the final ``polish_share``, and ``FitReport.noisy_best`` flags a
-   winner still above it). With common random numbers a search on renders
+   search again from there with the photons that make it quiet enough: a
+   render's variance falls as 1 / photons, so the share measured at the local
+   optimum says how many (``POLISH_TARGET_SHARE``, :func:`polish_photons`;
+   at most ``POLISH_MAX_PHOTONS_FACTOR`` x ``FitSettings.photons``; the
+   status keeps the final ``polish_share``, and ``FitReport.noisy_best``
+   flags a winner still above it). With common random numbers a search on renders
    noisier than the data follows their noise, and a sharp lobe (wax HG
    g = 0.9, whose phase function peaks 190x above isotropic) makes rare
    bright spikes: on the bundled soap_hg sample g 0.489 at a share of 6.5,
@@ -56,7 +58,7 @@ from scipy import ndimage
 
 from acquisition.measurement import Measurement
 from renderer.phase.families import Family
-from fitting.entry_point import profile_entry_shift
+from fitting.entry_point import MIN_SIGMA_PX, profile_entry_shift
 from fitting.likelihood import LikelihoodResult, posterised_log_likelihood, raw_log_likelihood
 from renderer.phase import describe
 from renderer.slab_scene import Medium, SlabScene
@@ -123,7 +125,9 @@ class FitResult:
         Per stage (``global``, ``local``, ``polish`` when it ran): NLopt's return code and
         message and the stage's photons; ``polish_share`` (the render's variance over the
         data's at the local optimum, :meth:`ForwardModel.render_noise_share`, after any
-        polish), ``verification_photons`` and ``verification_seed``.
+        polish), ``verification_photons`` and ``verification_seed``; ``entry_shift`` (grid
+        pixels dx, dy: the verification's profiled move of a measured entry point,
+        ``fitting.entry_point``) when the entry point was measured from the photo.
     seconds : float
     skipped : list of str
         What the forward model skipped (from the verification render).
@@ -169,14 +173,17 @@ FIT_TRACER_OVERRIDES = {"deposit_floor": 0.0}
 LOCAL_PHOTONS_FACTOR = 4
 #: Polish (module docstring) when the render's variance at the local optimum exceeds this multiple
 #: of the data's (median over the glow, :meth:`ForwardModel.render_noise_share`); the polish's
-#: photons grow 4x until it is at most ``POLISH_TARGET_SHARE``, ``POLISH_MAX_GROWTH`` times at most
-#: (more photons: a larger ``FitSettings.photons``). Measured on the bundled samples (192 x 192
+#: photons are those that bring it to ``POLISH_TARGET_SHARE`` (:func:`polish_photons`, re-measured
+#: ``POLISH_PROBES`` times at most), at most ``POLISH_MAX_PHOTONS_FACTOR`` x ``FitSettings.photons``
+#: (more: a larger ``FitSettings.photons``). Measured on the bundled samples (192 x 192
 #: photosites, truths of 16M-64M photons) at the default budget: soap_hg's local optimum at a share
 #: of 6.5 had g 0.489, polished (480k photons, share 1.7) 0.4991; wax hg:0.9 is 11x noisier than
-#: the data even at 1.92M photons (g 0.8947, D_C off by 0.068), at 7.68M 2.6x (g 0.8996).
+#: the data at 1.92M photons (g 0.8947, D_C off by 0.068), at 7.68M 2.6x (g 0.8996, D_C 0.005).
 POLISH_NOISE_SHARE = 2.0
 POLISH_TARGET_SHARE = 2.0
-POLISH_MAX_GROWTH = 2
+POLISH_MARGIN = 1.25
+POLISH_PROBES = 2
+POLISH_MAX_PHOTONS_FACTOR = 256
 #: Photons of the verification render, in multiples of ``FitSettings.photons``.
 VERIFY_PHOTONS_FACTOR = 16
 #: :func:`global_fit`'s verification: photons (multiples of ``FitSettings.photons``) and seed offset
@@ -412,6 +419,17 @@ def _search(model: ForwardModel, opt, start, photons: int, seed: int, stage: str
     return np.asarray(x, dtype=float), code
 
 
+def polish_photons(photons: int, share: float, step: int, cap: int) -> int:
+    """The photons that bring a render-noise ``share`` measured at ``photons`` to the polish's target.
+
+    A render's variance falls as 1 / photons, so the share does: ``photons * share /
+    POLISH_TARGET_SHARE``, with ``POLISH_MARGIN`` to spare (a sharp lobe's rare bright spikes make
+    the measured share itself noisy), rounded up to a multiple of ``step``, at most ``cap``.
+    """
+    wanted = photons * share * POLISH_MARGIN / POLISH_TARGET_SHARE
+    return int(min(cap, max(photons + step, step * math.ceil(wanted / step))))
+
+
 def _polish(model: ForwardModel, result: FitResult, settings: FitSettings, progress=None) -> FitResult:
     """Stage 3 (module docstring): the local search again with photons enough for the data."""
     family = model.family
@@ -423,10 +441,11 @@ def _polish(model: ForwardModel, result: FitResult, settings: FitSettings, progr
     status = dict(result.status, polish_share=share)
     if share <= POLISH_NOISE_SHARE:
         return replace(result, status=status, nfev=result.nfev + model.renders - renders)
-    for _ in range(POLISH_MAX_GROWTH):
-        if share <= POLISH_TARGET_SHARE:
+    cap = POLISH_MAX_PHOTONS_FACTOR * settings.photons
+    for _ in range(POLISH_PROBES):
+        if share <= POLISH_TARGET_SHARE or photons >= cap:
             break
-        photons *= 4
+        photons = polish_photons(photons, share, settings.photons, cap)
         like, render = model.score(values, photons, settings.seed + 500, weighted=False)
         share = model.render_noise_share(render, like.scale)
     status["polish_share"] = share
@@ -458,6 +477,9 @@ def verify_fit(model: ForwardModel, result: FitResult, photons: int, seed: int,
     renders = model.renders
     like, render = model.score(values, int(photons), int(seed), weighted=False)
     status = dict(result.status, verification_photons=int(photons), verification_seed=int(seed))
+    if model.entry_sigma_px > MIN_SIGMA_PX and len(like.nuisance) >= 3:
+        # the entry point fitted with the phase function (fitting.entry_point), grid pixels
+        status["entry_shift"] = [float(v) for v in like.nuisance[-2:]]
     success = bool(result.success and math.isfinite(like.log_likelihood) and like.log_likelihood > -1e299)
     seconds = (time.perf_counter() - started) if started is not None else result.seconds + time.perf_counter() - t0
     return replace(result, log_likelihood=like.log_likelihood,

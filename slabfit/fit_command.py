@@ -60,6 +60,10 @@ def run(args) -> int:
             lo68, hi68 = best["interval68"][key]
             lo95, hi95 = best["interval95"][key]
             print(f"  {key:12s} 68 % [{lo68:.4f}, {hi68:.4f}]   95 % [{lo95:.4f}, {hi95:.4f}]")
+    if best.get("entry_source") == "fit":
+        (x, y), (dx, dy) = best["entry_px"], best["entry_shift_px"]
+        print(f"  entry point (fitted with the phase function): ({x:.2f}, {y:.2f}) px, "
+              f"moved ({dx:+.2f}, {dy:+.2f}) px from the photo's registration")
     print(f"{'family':8s} {'phase':40s} {'log L':>12s} {'dBIC':>14s} {'chi2/px':>8s} {'renders':>7s} {'s':>6s}")
     for e in report.families:
         dbic = f"{e['delta_bic']:.1f} +- {e.get('delta_bic_stderr', 0.0):.0f}"

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,6 +14,7 @@ from scipy import ndimage
 from acquisition.dng import write_cfa_dng
 from acquisition.load import load_measurement
 from acquisition.measurement import AcquisitionError, Measurement
+from acquisition.registration import Registration
 from acquisition.contour_report import measure_contours
 from acquisition.sidecar import SidecarError
 from acquisition.synthetic import SensorModel, write_synthetic_acquisition
@@ -299,3 +301,55 @@ def test_a_dim_glows_cells_are_weighted_without_bias(tmp_path, smooth_render):
         w = 1.0 / m.variance[dim]
         z.append(np.sum(w * (m.signal[dim] - truth[dim])) / math.sqrt(np.sum(w)))
     assert abs(np.mean(z)) < 2.0
+
+
+SAMPLES = Path(__file__).resolve().parents[1] / "samples"
+
+
+def _without_entry(tmp_path, name):
+    """The sample ``name`` with its sidecar's ``camera.entry_px`` removed (the glow registers itself)."""
+    shutil.copy(SAMPLES / f"{name}.dng", tmp_path / f"{name}.dng")
+    sidecar = json.loads((SAMPLES / f"{name}.json").read_text())
+    sidecar["camera"].pop("entry_px", None)
+    (tmp_path / f"{name}.json").write_text(json.dumps(sidecar))
+    return tmp_path / f"{name}.dng"
+
+
+@pytest.mark.parametrize("name", ["soap_hg_no_entry", "wax_hg", "wax_mix"])
+def test_a_saturated_laser_spot_is_registered_to_half_a_pixel(tmp_path, name):
+    # Each sample's laser spot is clipped from the entry point to 7-8 px ahead, hiding the edge
+    # that marks the entry. On the photosites, with the clipped ones as censored data, the errors
+    # measured are 0.23 (soap hg:0.5), 0.04 (wax hg:0.9) and 0.18 px (wax vMF+HG); fitted on the
+    # 2x2 cells with the clipped ones left out they were 1.05, 2.80 and 1.09 px. Bar: issue 4's
+    # 0.5 photo px, and the stated uncertainty must not be below the error.
+    m = load_measurement(_without_entry(tmp_path, name))
+    truth = json.loads((SAMPLES / f"{name}.truth.json").read_text())
+    assert truth["saturated_fraction"] > 0  # the case this test is about
+    entry_photo = np.array(m.registration.entry_px) * m.grid_scale + m.grid_offset
+    error = float(np.hypot(*(entry_photo - truth["scene"]["entry_px"])))
+    assert error < 0.5
+    assert m.registration.entry_uncertainty_px * m.grid_scale > error
+
+
+def test_a_registration_moves_to_a_coarser_grid_and_back():
+    reg = Registration((64.0, 95.5), 0.4, (0.6, 0.8), 0.3, "image")
+    cells = reg.to_grid(2.0, 0.5)
+    assert cells.entry_px == pytest.approx((31.75, 47.5)) and cells.entry_uncertainty_px == pytest.approx(0.2)
+    back = cells.to_grid(0.5, -0.25)
+    assert back.entry_px == pytest.approx(reg.entry_px) and back.entry_uncertainty_px == pytest.approx(0.4)
+    assert back.travel_direction_px == reg.travel_direction_px
+
+
+@pytest.mark.parametrize("width,length", [(0.3, 0.5), (1.0, 4.0), (0.05, 0.05), (3.0, 0.2)])
+def test_the_edge_model_is_its_pixel_average(width, length):
+    # _emg_pixel (the closed form through the EMG's integral) against adaptive quadrature of _emg
+    # over each pixel; the quadrature's own error is ~1e-12 of the amplitude
+    from scipy import integrate
+
+    from acquisition.registration import _emg, _emg_pixel
+
+    x = np.linspace(-4.0, 6.0, 21)
+    got = _emg_pixel(x, 2.0, 0.2, width, length)
+    want = [integrate.quad(lambda z: float(_emg(np.array([z]), 2.0, 0.2, width, length)[0]), a - 0.5, a + 0.5,
+                           points=[0.2], epsabs=1e-13)[0] for a in x]
+    assert got == pytest.approx(want, abs=1e-9)

@@ -38,9 +38,9 @@ def test_contours_finds_the_entry_point_when_the_sidecar_does_not_give_it(tmp_pa
     report = json.loads(out.read_text())
     truth = json.loads((SAMPLES / "soap_hg_no_entry.truth.json").read_text())["scene"]["entry_px"]
     error = np.hypot(*np.subtract(report["entry_px"], truth))
-    # the samples' cells are 0.3 mm: sub-cell registration, and the stated
-    # uncertainty must cover the error
-    assert error < 1.5 and error < 2.0 * report["entry_uncertainty_px"]
+    # issue 4's 0.5 photo px (measured 0.23: the spot is saturated, registered on its censored
+    # photosites), and the stated uncertainty must cover the error
+    assert error < 0.5 and error < 2.0 * report["entry_uncertainty_px"]
 
 
 @pytest.mark.parametrize("args,message", [

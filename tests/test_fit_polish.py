@@ -17,16 +17,33 @@ SETTINGS = dict(photons=8_000, global_evaluations=12, local_evaluations=12)
 
 
 @pytest.mark.parametrize("seed", [1, 2])
-def test_polish_recovers_a_sharp_hg_lobe_that_noisy_renders_miss(seed):
+def test_polish_recovers_a_sharp_hg_lobe_that_noisy_renders_miss(seed, monkeypatch):
     # wax_hg: truth hg:0.9 in wax. Measured at these budgets: without the polish g = 0.858 (seed 1)
     # and 0.832 (seed 2), the local stage's 32k-photon renders being 16-40x noisier than the data;
-    # polished (128k photons): 0.897 and 0.902. Tolerance: the issue's 0.02 on C-bar (= g).
+    # polished (128k photons): 0.897 and 0.902. Tolerance: the issue's 0.02 on C-bar (= g). The
+    # polish's cap is 16x the photons here (128k) to keep the test small; it is reached.
+    import fitting.optimise as optimise
+
+    monkeypatch.setattr(optimise, "POLISH_MAX_PHOTONS_FACTOR", 16)
     measurement = load_measurement(SAMPLES / "wax_hg.dng")
     fit = fit_family(measurement, family("hg"), FitSettings(seed=seed, **SETTINGS))
     assert "polish" in fit.status
     assert fit.status["polish"]["photons"] > LOCAL_PHOTONS_FACTOR * SETTINGS["photons"]
-    assert fit.status["polish_share"] <= POLISH_TARGET_SHARE or fit.status["polish"]["photons"] == 16 * 4 * 8_000
+    assert fit.status["polish_share"] <= POLISH_TARGET_SHARE or fit.status["polish"]["photons"] == 16 * 8_000
     assert abs(fit.mean_cosine - 0.9) < 0.02
+
+
+@pytest.mark.parametrize("share,expected", [(6.5, 510_000), (40.0, 3_000_000), (2.1, 180_000), (176.0, 7_680_000)])
+def test_the_polish_asks_for_the_photons_that_quiet_its_renders(share, expected):
+    # the share falls as 1 / photons: 120k * share * POLISH_MARGIN / POLISH_TARGET_SHARE, rounded up to
+    # a multiple of 30k, more than the photons it was measured at, at most the cap
+    from fitting.optimise import POLISH_MARGIN, polish_photons
+
+    got = polish_photons(120_000, share, 30_000, 7_680_000)
+    assert got == expected
+    assert got % 30_000 == 0 and got <= 7_680_000
+    if got < 7_680_000:  # uncapped: enough for the target with the margin
+        assert share * 120_000 / got <= POLISH_TARGET_SHARE / POLISH_MARGIN + 1e-12
 
 
 def test_quiet_renders_are_not_polished():
@@ -38,29 +55,26 @@ def test_quiet_renders_are_not_polished():
     assert "polish" not in fit.status and fit.status["polish_share"] <= POLISH_NOISE_SHARE
 
 
-#: (sample, POLISH_MAX_GROWTH): the default polish cap where it meets the accuracy, else the least
-#: measured that does (each growth is 4x the photons: README, fitting.optimise)
-ACCURACY_CASES = [("soap_hg", 2), ("soap_vmf", 2), ("wax_vmf", 2)]
+#: The samples fitted at the default budget in CI; SLABFIT_SLOW=full adds the slow wax cases
+ACCURACY_CASES = ["soap_hg", "soap_vmf", "wax_vmf"]
 if FULL:
-    ACCURACY_CASES += [("wax_hg", 3), ("wax_mix", 3)]
+    ACCURACY_CASES += ["wax_hg", "wax_mix"]
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name,growth", ACCURACY_CASES)
-def test_a_fit_meets_the_issues_accuracy_on_the_samples(name, growth, monkeypatch):
+@pytest.mark.parametrize("name", ACCURACY_CASES)
+def test_a_fit_meets_the_issues_accuracy_on_the_samples(name):
     # issue 5: |C-bar - truth| <= 0.02 and |D_C - truth| <= 0.05 on synthetic DNGs of soap- and
     # wax-like slabs, each fitted with its own family at the default budget. Measured: soap_hg
-    # 0.0009 / 0.0008, soap_vmf 0.0029 / 0.0020, wax_vmf 0.0005 / 0.0052; wax_hg 0.0053 / 0.068
-    # and wax_mix 0.0036 / 0.096 miss D_C (their renders stay 6-11x noisier than the data at the
-    # polish's cap of 1.92M photons) and with the cap 4x higher meet it: wax_hg 0.0004 / 0.005
-    # (185 s), wax_mix 0.0012 / 0.010 (10 minutes). SLABFIT_SLOW=full runs those two.
+    # 0.0009 / 0.0008, soap_vmf 0.0029 / 0.0020, wax_vmf 0.0005 / 0.0052. wax_hg and wax_mix
+    # missed D_C (0.068, 0.096) while the polish's photons were capped at 1.92M (their renders
+    # 6-11x noisier than the data); with the photons set by the share (polish_photons, cap
+    # 7.68M) see README for the measured errors and times.
     import json
 
-    import fitting.optimise as optimise
     from renderer.phase import parse_phase
     from renderer.phase.families import family_of
 
-    monkeypatch.setattr(optimise, "POLISH_MAX_GROWTH", growth)
     truth = parse_phase(json.loads((SAMPLES / f"{name}.truth.json").read_text())["phase"])
     fam, _ = family_of(truth)
     fit = fit_family(load_measurement(SAMPLES / f"{name}.dng"), family(fam.name), FitSettings())

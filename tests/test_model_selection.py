@@ -131,3 +131,39 @@ def test_a_winner_whose_renders_stay_noisier_than_the_data_is_flagged(stand_in_f
         assert (report.noisy_best == 11.0) if flagged else (report.noisy_best is None)
     assert "11x noisier than the data" in noisy_best_message(11.0, 30_000)
     assert "--photons 120000" in noisy_best_message(11.0, 30_000)
+
+
+def test_the_fit_moves_a_measured_entry_point_to_where_the_glow_says(tmp_path):
+    # soap_vmf (vmf:2) without the sidecar's entry point: its spot is saturated and its soft edge
+    # registers 0.74 photo px ahead of the truth (uncertainty 5 px). The fit profiles the entry
+    # shift: at this budget (fitted vmf:1.991) it lands 0.05 px from the truth (soap_hg: 0.23 ->
+    # 0.03 px; wax_vmf, registered 6.3 px off: 0.32 px). Bar: issue 4's 0.5 px, and closer than
+    # the registration alone.
+    import json
+    import shutil
+
+    import numpy as np
+
+    shutil.copy(SAMPLES / "soap_vmf.dng", tmp_path / "p.dng")
+    sidecar = json.loads((SAMPLES / "soap_vmf.json").read_text())
+    sidecar["camera"].pop("entry_px")
+    (tmp_path / "p.json").write_text(json.dumps(sidecar))
+    measurement = load_measurement(tmp_path / "p.dng")
+    truth = json.loads((SAMPLES / "soap_vmf.truth.json").read_text())["scene"]["entry_px"]
+    report = fit_families(measurement, ["vmf"], settings=FitSettings(photons=15_000, global_evaluations=10,
+                                                                     local_evaluations=10))
+    best = report.best
+    assert best["entry_source"] == "fit"
+    registered = np.array(measurement.registration.entry_px) * measurement.grid_scale + measurement.grid_offset
+    assert np.subtract(best["entry_px"], registered) == pytest.approx(best["entry_shift_px"], abs=1e-9)
+    error = float(np.hypot(*np.subtract(best["entry_px"], truth)))
+    assert error < 0.5 and error < float(np.hypot(*(registered - truth)))
+    assert FitReport.from_json(report.to_json()).best["entry_px"] == pytest.approx(best["entry_px"])
+
+
+def test_a_given_entry_point_stays_where_the_sidecar_put_it():
+    measurement = load_measurement(SAMPLES / "soap_hg.dng")
+    result = _fake_result("hg", -1.0, 0.0)
+    entry = selection.fitted_entry(measurement, {"status": result.status})
+    assert entry == {"entry_px": pytest.approx([64.0, 95.5]), "entry_source": "sidecar",
+                     "entry_shift_px": [0.0, 0.0]}
