@@ -20,7 +20,8 @@ twice that error. Families too close to call that way are verified again
 with 4x the photons, with the winner (``REFINE_ROUNDS`` times at most), so
 the verification's photons go where the ranking needs them: a clear winner
 costs one 16x render per family. Likewise only the winner is polished
-(``fitting.optimise``, stage 3) when its renders were too noisy for the data.
+(``fitting.optimise``, stage 3) when its renders were too noisy for the data,
+and the rivals its polish could have beaten unfairly (:func:`_polish_contenders`).
 
 The local stages are a race (:func:`_race`): every family's global stage runs first and its optimum
 is verified with 4x the photons; then the local stages run best first, and a family whose global
@@ -65,6 +66,9 @@ REFINE_ROUNDS = 1
 #: skipped, and the multiple of the largest local gain seen that a global optimum may trail by.
 RACE_MIN_REFINED = 3
 RACE_GAIN_FACTOR = 2.0
+#: Rivals of the winner polished as well when its polish's gain could have decided the ranking
+#: (:func:`_polish_contenders`).
+POLISH_RIVALS = 2
 
 
 @dataclass
@@ -163,15 +167,7 @@ def fit_families(measurement: Measurement, names: list[str] | None = None, fit_m
                           "best_log_likelihood": results[name].log_likelihood})
             results[name] = refine_verification(measurement, families[name], results[name])
         entries = _ranked(results, families, n_pixels)
-    # only the answer is polished (fitting.optimise, stage 3)
-    name = entries[0]["family"]
-
-    def polish_progress(info):
-        if progress is not None:
-            progress({"family": name, **info})
-
-    results[name] = polish_fit(measurement, families[name], results[name], settings, progress=polish_progress)
-    entries = _ranked(results, families, n_pixels)
+    entries = _polish_contenders(measurement, families, results, entries, settings, n_pixels, progress)
     winner = entries[0]
     predicted = "apple" if winner["has_vmf_forward_lobe"] else "teardrop"
     agrees = None if shape_class in (None, "unknown") else (shape_class == predicted)
@@ -184,6 +180,42 @@ def fit_families(measurement: Measurement, names: list[str] | None = None, fit_m
         timings={"total_seconds": time.perf_counter() - started,
                  **{e["family"]: e["seconds"] for e in entries}},
     )
+
+
+def _polish_contenders(measurement, families, results, entries, settings, n_pixels, progress) -> list[dict]:
+    """Polish the winner, then any rival its polish could have beaten unfairly; the new ranking.
+
+    The polish (``fitting.optimise``, stage 3) moves a fit from an optimum of noisy renders to
+    the data's, and its log-likelihood gains by as much as that noise had cost. A rival left
+    unpolished carries the same handicap, maybe a larger one: while it trails the polished winner
+    by less than ``RACE_GAIN_FACTOR`` x the largest polish gain seen (in BIC, as the race
+    allows for local gains) plus twice the difference's Monte Carlo error, it is polished too
+    (``POLISH_RIVALS`` at most). Measured on the 256 x 256 soap benchmark truth
+    (``hg:0.5``): the winner's polish alone handed the win to ``hg+iso`` (0.94 hg:0.528 + 0.06 iso)
+    over an unpolished ``hg`` whose local optimum was 1,400 in log L below the truth's.
+    """
+    polished, gain = set(), 0.0
+    for _ in range(1 + POLISH_RIVALS):
+        contenders = [e for e in entries if e["family"] not in polished
+                      and not e.get("status", {}).get("local", {}).get("skipped")]
+        if not contenders:
+            break
+        rival = contenders[0]
+        if rival is not entries[0] and rival["delta_bic"] > (
+                RACE_GAIN_FACTOR * 2.0 * gain + 2.0 * rival["delta_bic_stderr"]):
+            break
+        name = rival["family"]
+        before = results[name].log_likelihood
+
+        def polish_progress(info, name=name):
+            if progress is not None:
+                progress({"family": name, **info})
+
+        results[name] = polish_fit(measurement, families[name], results[name], settings, progress=polish_progress)
+        polished.add(name)
+        gain = max(gain, results[name].log_likelihood - before)
+        entries = _ranked(results, families, n_pixels)
+    return entries
 
 
 def fitted_entry(measurement: Measurement, entry: dict) -> dict:

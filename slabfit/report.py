@@ -191,6 +191,11 @@ def write_fit_report(path, measurement, contour_report, fit_report, posterior=No
                  + f"). Contours: <b>{html.escape(contour_report.shape_class)}</b> "
                  f"(confidence {contour_report.confidence:.2f}); the best family predicts "
                  f"{html.escape(fit_report.predicted_shape_class)}.</p>")
+    if best.get("entry_source") == "fit":
+        (x, y), (dx, dy) = best["entry_px"], best["entry_shift_px"]
+        parts.append(f"<p>Entry point, fitted with the phase function: ({x:.2f}, {y:.2f}) photo px, "
+                     f"moved ({dx:+.2f}, {dy:+.2f}) px from the photo's registration (the contours below "
+                     "are drawn about the registration).</p>")
     parts.append("<h2>Input</h2>" + _img(_input_figure(measurement), "input and posterisation"))
     parts.append("<h2>Contours</h2>" + _img(_png_from(lambda b: plot_contours(measurement, contour_report, b)),
                                             "contours, entry point (+) and travel direction (arrow)"))

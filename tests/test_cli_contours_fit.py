@@ -73,13 +73,16 @@ def test_fit_recovers_the_mean_cosine_with_either_single_lobe(tmp_path):
 
 def test_fit_cli_writes_the_report(tmp_path, capsys):
     out = tmp_path / "fit.json"
-    assert main(["fit", str(SAMPLES / "soap_hg.dng"), "--family", "hg,vmf", "--photons", "4000",
+    # the sample without an entry point in its sidecar: the fit reports where it moved the measured one
+    assert main(["fit", str(SAMPLES / "soap_hg_no_entry.dng"), "--family", "hg,vmf", "--photons", "4000",
                  "--evaluations", "6", "--json", str(out)]) == 0
     report = json.loads(out.read_text())
     assert report["best"]["family"] in ("hg", "vmf")
     assert {e["family"] for e in report["families"]} == {"hg", "vmf"}
     assert all("evidence" in e and "delta_bic" in e for e in report["families"])
-    assert "best:" in capsys.readouterr().out
+    assert report["best"]["entry_source"] == "fit" and len(report["best"]["entry_px"]) == 2
+    printed = capsys.readouterr().out
+    assert "best:" in printed and "entry point (fitted with the phase function)" in printed
 
 
 def test_posterior_reports_intervals_and_chain_diagnostics():
@@ -110,6 +113,7 @@ def test_fit_report_is_one_self_contained_html_file(tmp_path):
     # with a posterior, the reported estimate is its median (the intervals' centre), the optimum kept
     best = json.loads((tmp_path / "fit.json").read_text())["best"]
     assert best["estimate"] == "posterior median" and "optimum" in best
+    assert best["entry_source"] == "sidecar" and best["entry_px"] == pytest.approx([64.0, 95.5])
     assert best["mean_cosine"] == best["posterior"]["median"]["mean_cosine"]
     assert best["interval68"]["mean_cosine"][0] <= best["mean_cosine"] <= best["interval68"]["mean_cosine"][1]
     assert best["phase"] == f"hg:{best['parameters']['g']!r}"

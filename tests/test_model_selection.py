@@ -167,3 +167,26 @@ def test_a_given_entry_point_stays_where_the_sidecar_put_it():
     entry = selection.fitted_entry(measurement, {"status": result.status})
     assert entry == {"entry_px": pytest.approx([64.0, 95.5]), "entry_source": "sidecar",
                      "entry_shift_px": [0.0, 0.0]}
+
+
+def test_a_rival_the_winners_polish_could_have_beaten_unfairly_is_polished_too(monkeypatch):
+    # stand-ins: hg+iso leads unpolished (-1000) and its polish gains 150; hg then trails it by
+    # 190 in log L (371 in BIC), under RACE_GAIN_FACTOR x the gain (600 in BIC: its own noisy
+    # optimum may cost it more), is polished, gains 300 and wins; vmf trails by 4,150, beyond
+    # any polish gain, and is left as it is
+    table = {"hg+iso": (-1000.0, -850.0), "hg": (-1040.0, -740.0), "vmf": (-6000.0, -5000.0)}
+    polished = []
+
+    def fit_family(measurement, fam, settings=None, progress=None, polish=True):
+        return _fake_result(fam.name, table[fam.name][0], 1.0)
+
+    def polish_fit(measurement, fam, result, settings=None, progress=None):
+        polished.append(fam.name)
+        return replace(result, log_likelihood=table[fam.name][1])
+
+    monkeypatch.setattr(selection, "fit_family", fit_family)
+    monkeypatch.setattr(selection, "polish_fit", polish_fit)
+    monkeypatch.setattr(selection, "refine_verification", lambda measurement, fam, result, factor=4: result)
+    report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), list(table))
+    assert polished == ["hg+iso", "hg"]
+    assert report.best["family"] == "hg"
