@@ -357,9 +357,9 @@ def _edge_fit(image, variance, cx, cy, direction, radius, noise, valid=None, cli
 
     The model is fitted to the pixels themselves (those of ``valid`` within
     ``STRIP_HALF_WIDTH_PX`` of the line), each at its own distance along the
-    line: resampling the image onto the line first (bilinear interpolation
-    between pixel centres) turns an edge sharper than a pixel into a ramp
-    whose asymmetry moved the fitted entry point forward by up to half a pixel.
+    line, with its own variance: independent data, where a profile resampled
+    onto the line (bilinear, 0.25 px steps) had correlated samples, and where
+    a censored pixel has a place of its own.
 
     Saturated pixels (finite ``clipped_at``) in the strip are censored data:
     each adds ``-2 log Phi((model - clip) / sigma)`` to the chi-square (a
