@@ -61,6 +61,8 @@ __all__ = ["read_raw", "SATURATION_FRACTION_MAX"]
 #: A glow with more than this fraction of its photosites saturated is rejected.
 SATURATION_FRACTION_MAX = 0.5
 _NEAR_SATURATION = 0.98
+#: A cell's centre in photo pixels: ``_CELL_SCALE * cell + _CELL_OFFSET`` (Measurement.grid_scale/offset).
+_CELL_SCALE, _CELL_OFFSET = 2.0, 0.5
 #: The Gaussian (cells) of the neighbours' signal at which the noise model gives a cell's variance (step 5).
 VARIANCE_SMOOTHING_CELLS = 1.0
 
@@ -247,10 +249,10 @@ def read_raw(path, sidecar: Sidecar | None = None, dark_frame=None) -> Measureme
                                            entry_px=entry, travel_direction_px=direction)
     except RegistrationError as err:
         raise AcquisitionError(f"{path.name}: {err}") from None
-    registration = registration.to_grid(2.0, 0.5)  # photo pixels -> cells
+    registration = registration.to_grid(_CELL_SCALE, _CELL_OFFSET)  # photo pixels -> cells
     return Measurement(
         kind="raw", signal=estimate, variance=variance, valid=valid, band=None, levels=None,
-        pixel_pitch_mm=pitch, grid_scale=2.0, grid_offset=0.5, registration=registration,
+        pixel_pitch_mm=pitch, grid_scale=_CELL_SCALE, grid_offset=_CELL_OFFSET, registration=registration,
         saturation_fraction=saturation_fraction, sidecar=sidecar,
         noise_model=noise.to_dict(),
         source={"path": str(path), "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),

@@ -400,7 +400,7 @@ def _edge_fit(image, variance, cx, cy, direction, radius, noise, valid=None, cli
         t_c, w_c, level_c = u[censored], v[censored], clip[censored]
     else:
         t_c = w_c = level_c = np.zeros(0)
-    peak = float(ndimage.gaussian_filter(np.asarray(image, float), 1.0)[ya:yb, xa:xb][strip].max())
+    peak = float(smooth[ya:yb, xa:xb][strip].max())
     if variance is not None:
         var = np.asarray(variance, float)[ya:yb, xa:xb][usable]
     else:
