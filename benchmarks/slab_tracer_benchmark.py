@@ -21,6 +21,10 @@ the raw numbers in ``slab_tracer.json``) and ``slab_tracer.png``:
    the variance reduction off, the defaults before it), interleaved in one
    shuffled order, ``--repeats`` seeds per budget, medians.
 
+4. **Direction MIS** (``TracerSettings.direction_mis``) on and off in the
+   bundled samples' scene, for soap and the sharp wax lobes: noise per
+   second from each render's own batches.
+
 The index-matched series also runs the plain tracer, so each run measures
 the gain of the variance reduction at equal error twice. Two smaller soap
 measurements: where the time goes (the same walks with the collision
@@ -81,7 +85,14 @@ INDEX_MATCHED_MEDIUM = Medium(1.0, 0.05, "hg:0.5")
 SOAP_SCENE = SlabScene()
 SOAP_MEDIUM = Medium(0.99, 0.01, "hg:0.5")
 #: The tracer without its variance reduction (its defaults before issue 3's speed work).
-PLAIN = {"estimator": "track", "importance_floor": 0.0, "deposit_floor": 0.0, "lane_photons": 1}
+PLAIN = {"estimator": "track", "importance_floor": 0.0, "deposit_floor": 0.0, "lane_photons": 1,
+         "direction_mis": False}
+#: The bundled samples' scene (``samples/make_samples.py``: 192 x 192 photosites of 0.15 mm) and
+#: media of the direction-MIS comparison: soap and the wax lobes whose p(d . z) spikes.
+SAMPLE_SCENE = SlabScene(pixel_pitch_mm=0.15, image_shape=(192, 192), entry_px=(64.0, 95.5))
+MIS_MEDIA = {"soap hg:0.5": Medium(0.99, 0.01, "hg:0.5"), "wax hg:0.9": Medium(1.96, 0.04, "hg:0.9"),
+             "wax vmf:10": Medium(1.96, 0.04, "vmf:10"), "wax vmf:25": Medium(1.96, 0.04, "vmf:25"),
+             "wax 0.9*vmf:25+0.1*hg:-0.3": Medium(1.96, 0.04, "0.9*vmf:25+0.1*hg:-0.3")}
 
 #: Budgets of each mode. The plain tracer's soap photons make ~290 scattering
 #: events and 2 % takes it ~1.3 million photons (its budgets stop at half
@@ -95,14 +106,16 @@ PLANS = {
               "reference_photons": 2**23,
               "soap_photons": [2**k for k in range(15, 22)],
               "soap_plain_photons": [2**k for k in range(15, 20)],
-              "soap_reference_photons": 2**23},
+              "soap_reference_photons": 2**23,
+              "mis_photons": 2**20},
     "full": {"tracer_photons": [2**k for k in range(10, 22)],
              "plain_photons": [2**k for k in range(10, 21)],
              "volpath_spp": [2**k for k in range(4, 15)],
              "reference_photons": 2**25,
              "soap_photons": [2**k for k in range(15, 23)],
              "soap_plain_photons": [2**k for k in range(15, 21)],
-             "soap_reference_photons": 2**24},
+             "soap_reference_photons": 2**24,
+             "mis_photons": 2**22},
 }
 
 
@@ -365,6 +378,41 @@ def soap_time_to_target(scene, medium, budgets, plain_budgets, repeats, referenc
             "reference_error": float(np.sqrt(np.mean((reference.stderr[mask] / reference.radiance[mask]) ** 2)))}
 
 
+def direction_mis_comparison(photons: int, repeats: int, log) -> list[dict]:
+    """Noise per second with and without ``TracerSettings.direction_mis``, for each of ``MIS_MEDIA``.
+
+    Needs no reference: the noise is each render's own median relative variance over the glow
+    (pixels above 5 % of the maximum, from the 16 batches), and the efficiency is 1 / (that
+    variance x seconds). Runs interleaved in one shuffled order, medians of ``repeats`` seeds.
+    """
+    jobs = [(name, mis, 4000 + r) for name in MIS_MEDIA for mis in (False, True) for r in range(repeats)]
+    order = np.random.default_rng(20131104).permutation(len(jobs))
+    runs = []
+    for index in order:
+        name, mis, seed = jobs[index]
+        render = render_slab(SAMPLE_SCENE, MIS_MEDIA[name],
+                             TracerSettings(photons=photons, seed=seed, direction_mis=mis, deposit_floor=0.0))
+        glow = render.radiance > 0.05 * render.radiance.max()
+        variance = float(np.median((render.stderr[glow] / render.radiance[glow]) ** 2))
+        runs.append({"medium": name, "direction_mis": mis, "seed": seed, "seconds": render.seconds,
+                     "relative_variance": variance, "load_1min": os.getloadavg()[0]})
+        log(f"{name:28} mis={mis!s:5} {render.seconds:7.2f} s  median rel. variance {variance:.3g}")
+    rows = []
+    for name in MIS_MEDIA:
+        row = {"medium": name, "photons": photons}
+        for mis in (False, True):
+            group = [r for r in runs if r["medium"] == name and r["direction_mis"] == mis]
+            key = "on" if mis else "off"
+            row[f"seconds_{key}"] = float(np.median([r["seconds"] for r in group]))
+            row[f"variance_{key}"] = float(np.median([r["relative_variance"] for r in group]))
+        row["variance_ratio"] = row["variance_on"] / row["variance_off"]
+        row["time_ratio"] = row["seconds_on"] / row["seconds_off"]
+        row["efficiency_gain"] = 1.0 / (row["variance_ratio"] * row["time_ratio"])
+        row["load_1min"] = float(np.median([r["load_1min"] for r in runs if r["medium"] == name]))
+        rows.append(row)
+    return rows
+
+
 #: Points per flight of the track-estimator sweep.
 TRACK_SAMPLES = (1, 2, 4, 8, 16)
 
@@ -589,6 +637,27 @@ def write_markdown(path: Path, data: dict) -> None:
             lines.append(f"| {r['track_samples']} | {_fmt_s(r['seconds'])} | {r['error']:.4f} | "
                          f"{r['efficiency'] / best:.2f} | {r['load_1min']:.1f} |")
         lines.append("")
+    mis = data.get("direction_mis")
+    if mis:
+        lines += [
+            "## Multiple importance sampling of the direction after a vertex (`direction_mis`)",
+            "",
+            "The bundled samples' scene (192 x 192 pixels of 0.15 mm, 40 mm, ior 1.5), "
+            f"{mis['rows'][0]['photons']:,} photons, the defaults with `direction_mis` on and off (roulette on "
+            "deposits off, as in the fits), interleaved, medians of "
+            f"{data['provenance']['repeats']} seeds. Noise: the median over the glow (pixels above 5 % of the "
+            "maximum) of the per-pixel relative variance from the 16 batches; efficiency = 1 / (noise x seconds). "
+            "A sharp lobe's p(d . z) spikes when the walk's own sampling brings a flight near +z; the second "
+            "strategy draws that direction from the lobe about +z and the balance heuristic bounds both.",
+            "",
+            "| medium | seconds off | seconds on | rel. variance off | rel. variance on | variance ratio | time ratio | efficiency gain | load |",
+            "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+        ]
+        for r in mis["rows"]:
+            lines.append(f"| {r['medium']} | {_fmt_s(r['seconds_off'])} | {_fmt_s(r['seconds_on'])} | "
+                         f"{r['variance_off']:.3g} | {r['variance_on']:.3g} | {r['variance_ratio']:.2f} | "
+                         f"{r['time_ratio']:.2f} | **{r['efficiency_gain']:.2f}x** | {r['load_1min']:.1f} |")
+        lines.append("")
     path.write_text("\n".join(lines))
 
 
@@ -675,7 +744,8 @@ def main(argv=None) -> int:
         print(f"[{time.perf_counter() - started:7.1f} s] {message}", flush=True)
 
     # warm-ups: kernel compilation is paid here, not in the timings
-    for extra in ({}, PLAIN, {"estimator": "collision"}, *({"track_samples": k} for k in TRACK_SAMPLES)):
+    for extra in ({}, PLAIN, {"estimator": "collision"}, {"direction_mis": False},
+                  *({"track_samples": k} for k in TRACK_SAMPLES)):
         render_slab(INDEX_MATCHED_SCENE, INDEX_MATCHED_MEDIUM, TracerSettings(photons=4096, seed=1, **extra))
         render_slab(SOAP_SCENE, SOAP_MEDIUM, TracerSettings(photons=4096, seed=1, **extra))
     render_volpath(INDEX_MATCHED_SCENE, INDEX_MATCHED_MEDIUM, VolpathSettings(spp=16, batches=2, seed=1))
@@ -702,6 +772,7 @@ def main(argv=None) -> int:
                                args.repeats, soap_reference, log)
     soap["track_samples_sweep"] = track_samples_sweep(SOAP_SCENE, SOAP_MEDIUM, SPLIT_BUDGET, args.repeats,
                                                       soap_reference, log)
+    direction_mis = direction_mis_comparison(plan["mis_photons"], args.repeats, log)
 
     data = {
         "provenance": provenance(mode, args.repeats),
@@ -719,6 +790,7 @@ def main(argv=None) -> int:
                                              plain_rows, plain_model),
         },
         "soap": {"scene": SOAP_SCENE.to_dict(), "medium": SOAP_MEDIUM.to_dict(), **soap},
+        "direction_mis": {"scene": SAMPLE_SCENE.to_dict(), "rows": direction_mis},
         "total_seconds": time.perf_counter() - started,
     }
     args.out.mkdir(parents=True, exist_ok=True)

@@ -155,6 +155,16 @@ class TracerSettings:
         isotropic phase function) deposits that reference share with
         probability share / reference, else nothing (unbiased). Deep flights,
         whose shares are exponentially small, then rarely touch the image.
+    direction_mis : bool
+        Multiple importance sampling of the direction of the flight after a
+        scattering vertex ("expected" estimator only): the flight's camera
+        deposit estimates ``int p(d_in . d) G(d) p(d . z) dd`` (G the track
+        integral along d), which the walk samples from the first factor
+        alone; a sharp lobe's ``p(d . z)`` then makes rare bright spikes.
+        Each vertex also deposits along a second direction drawn from the
+        second factor (the phase function about +z), and both carry the
+        balance heuristic's weight ``p_in p_z / (p_in + p_z)`` [Veach1995]_
+        (unbiased; ``renderer.slab_tracer`` module docstring).
     """
 
     photons: int = 1_000_000
@@ -174,6 +184,7 @@ class TracerSettings:
     importance_radius_mm: float | None = None
     lane_photons: int = 16
     deposit_floor: float = 0.2
+    direction_mis: bool = True
 
     def __post_init__(self):
         if self.estimator not in ("track", "expected", "collision"):
@@ -339,6 +350,7 @@ class _Plan:
     importance_radius: float = 0.0
     importance_weight: float = 0.0
     deposit_min: float = 0.0
+    direction_mis: bool = False
 
 
 def _plan(scene: SlabScene, medium: Medium, settings: TracerSettings) -> tuple[_Plan, list[str]]:
@@ -427,6 +439,7 @@ def _plan(scene: SlabScene, medium: Medium, settings: TracerSettings) -> tuple[_
         importance_inv_length=1.0 / delta if importance else 0.0,
         importance_radius=importance_radius,
         importance_weight=settings.importance_floor * (1.0 - entry_reflectance),
+        direction_mis=bool(settings.direction_mis and settings.image and settings.estimator == "expected"),
         deposit_min=0.0 if settings.estimator == "collision" else (
             settings.deposit_floor * (1.0 - entry_reflectance) * medium.albedo
             * (1.0 - normal_incidence_reflectance(n, 1.0)) / (n * n) / area
@@ -467,10 +480,13 @@ def _event(plan: _Plan, p: dict, phase, xp: ArrayNamespace, rnd: Callable, state
     """One flight and one boundary or scattering event for every photon.
 
     ``state`` = (x, y, z, dx, dy, dz, w, events, refl, trans, absorbed, lost,
-    roulette, culled, batch_offset); ``p`` holds the plan's numbers as backend
-    values. ``culled`` counts the photons the importance roulette ended.
+    roulette, culled, batch_offset, p_in); ``p`` holds the plan's numbers as backend
+    values. ``culled`` counts the photons the importance roulette ended; ``p_in`` is
+    the phase function's density of the current flight's direction given the one
+    before (0 when the flight did not start at a scattering vertex), for
+    ``TracerSettings.direction_mis``.
     """
-    x, y, z, dx, dy, dz, w, events, refl, trans, absorbed, lost, roulette, culled, batch_offset = state
+    x, y, z, dx, dy, dz, w, events, refl, trans, absorbed, lost, roulette, culled, batch_offset, p_in = state
     zero = w * 0.0
     # -- free flight to the next collision or face ------------------------------
     flight = -xp.log(xp.maximum(1.0 - rnd(), 1e-30)) * p["inv_sigma_t"]
@@ -483,7 +499,8 @@ def _event(plan: _Plan, p: dict, phase, xp: ArrayNamespace, rnd: Callable, state
     step = xp.minimum(flight, to_face)
     if plan.image and plan.track_samples:
         _deposit_track(plan, p, phase, xp, rnd, x, y, z, dx, dy, dz, w,
-                       to_face if plan.expected_track else step, batch_offset, deposit)
+                       to_face if plan.expected_track else step, batch_offset, deposit,
+                       p_in if plan.direction_mis else None)
     x = x + step * dx
     y = y + step * dy
     z = xp.minimum(z + step * dz, 0.0)
@@ -528,9 +545,12 @@ def _event(plan: _Plan, p: dict, phase, xp: ArrayNamespace, rnd: Callable, state
     ny = a_x * (sign * b) + a_y * (sign + dy * dy * a) + cos_s * dy
     nz = a_x * (-sign * dx) + a_y * (-dy) + cos_s * dz
     norm = 1.0 / xp.sqrt(xp.maximum(nx * nx + ny * ny + nz * nz, 1e-30))
+    in_x, in_y, in_z = dx, dy, dz
     dx = xp.where(collide, nx * norm, dx)
     dy = xp.where(collide, ny * norm, dy)
     dz = xp.where(collide, nz * norm, dz)
+    if plan.direction_mis:
+        p_in = xp.where(collide, phase.pdf(cos_s, xp), 0.0)
     events = events + xp.where(collide, 1.0, 0.0)
     # -- Russian roulette --------------------------------------------------------------
     low = collide & (w < p["w_roulette"])
@@ -555,12 +575,44 @@ def _event(plan: _Plan, p: dict, phase, xp: ArrayNamespace, rnd: Callable, state
     drop = (x * x + y * y > p["lateral_cut_sq"]) | (events >= p["max_events"])
     lost = lost + xp.where(drop, w, 0.0)
     w = xp.where(drop, zero, w)
+    if plan.direction_mis:
+        _deposit_toward_camera(plan, p, phase, xp, rnd, x, y, z, in_x, in_y, in_z,
+                               xp.where(collide, w, 0.0), batch_offset, deposit)
     return (x, y, z, dx, dy, dz, w, events, refl, trans, absorbed, lost, roulette, culled,
-            batch_offset)
+            batch_offset, p_in)
+
+
+def _deposit_toward_camera(plan: _Plan, p: dict, phase, xp: ArrayNamespace, rnd: Callable, x, y, z,
+                           in_x, in_y, in_z, w, batch_offset, deposit):
+    """The second strategy of ``TracerSettings.direction_mis`` at a scattering vertex.
+
+    A direction ``d`` is drawn from the phase function about +z (density ``p_z(d) = p(d . z)``,
+    the factor that spikes for a sharp lobe), and the expected track deposit along it is
+    weighted by the balance heuristic ``p_in / (p_in + p_z)``, ``p_in = p(d_in . d)`` the
+    walk's own density of that direction: with the walk's flight (weighted
+    ``p_in / (p_in + p_z)`` as well, in :func:`_deposit_track`) the pair is an unbiased
+    estimate of the next flight's deposit [Veach1995]_, each term at most ``min(p_in, p_z)``
+    times the track integral, so neither spikes.
+
+    .. [Veach1995] E. Veach and L. J. Guibas, "Optimally combining sampling techniques for
+       Monte Carlo rendering", SIGGRAPH 1995, Sec. 3 (the balance heuristic).
+    """
+    cos_z, sin_z = phase.sample_cos_sin(rnd(), xp)
+    phi = (2.0 * math.pi) * rnd()
+    bx, by, bz = sin_z * xp.cos(phi), sin_z * xp.sin(phi), cos_z
+    up = bz > 0.0
+    down = bz < 0.0
+    to_top = xp.where(up, -z / xp.where(up, bz, 1.0), _BIG)
+    to_bottom = xp.where(down, (p["z_bottom"] - z) / xp.where(down, bz, -1.0), _BIG)
+    length = xp.maximum(xp.minimum(to_top, to_bottom), 0.0)
+    cos_in = xp.clip(in_x * bx + in_y * by + in_z * bz, -1.0, 1.0)
+    p_in = phase.pdf(cos_in, xp)
+    _deposit_track(plan, p, phase, xp, rnd, x, y, z, bx, by, bz, w, length, batch_offset, deposit,
+                   p_in)
 
 
 def _deposit_track(plan: _Plan, p: dict, phase, xp: ArrayNamespace, rnd: Callable, x, y, z,
-                   dx, dy, dz, w, length, batch_offset, deposit):
+                   dx, dy, dz, w, length, batch_offset, deposit, p_in=None):
     """Track-length estimate of the camera image along one free flight.
 
     The radiance the flight adds to the top face along +z is
@@ -576,8 +628,14 @@ def _deposit_track(plan: _Plan, p: dict, phase, xp: ArrayNamespace, rnd: Callabl
     the flight's survival probability exp(-sigma_t t): its expectation over
     the flight length, so the same formulas hold with the log-attenuation
     slope sigma_t dz replaced by sigma_t (dz - 1) <= 0.
+
+    ``p_in`` (``TracerSettings.direction_mis``): the density with which the flight's direction
+    was drawn from the phase function about the previous one; where it is positive the
+    deposit carries the balance heuristic's weight ``p_in / (p_in + p(dz))``
+    (:func:`_deposit_toward_camera` deposits the other strategy's share).
     """
-    k_samples = plan.track_samples
+    # with direction_mis the flight and the second strategy's direction share the points
+    k_samples = max(plan.track_samples // 2, 1) if plan.direction_mis else plan.track_samples
     a = p["sigma_t"] * dz  # d/dt of the log-attenuation along the flight
     if plan.expected_track:
         a = a - p["sigma_t"]
@@ -588,8 +646,11 @@ def _deposit_track(plan: _Plan, p: dict, phase, xp: ArrayNamespace, rnd: Callabl
     a_safe = xp.where(tiny, 1.0, a)
     growth = xp.expm1(a_len)  # exp(a L) - 1
     integral = xp.where(tiny, length * (1.0 + 0.5 * a_len), growth / a_safe)
-    share = (w * p["sigma_s"] * phase.pdf(dz, xp)) * (xp.exp(p["sigma_t"] * z) * integral) * (
+    p_z = phase.pdf(dz, xp)
+    share = (w * p["sigma_s"] * p_z) * (xp.exp(p["sigma_t"] * z) * integral) * (
         p["nee_scale"] * (1.0 / k_samples))
+    if p_in is not None:
+        share = share * xp.where(p_in > 0.0, p_in / xp.maximum(p_in + p_z, 1e-30), 1.0)
     if plan.deposit_min > 0.0:  # roulette on small deposits: expected share unchanged
         small = share < p["deposit_min"]
         keep = rnd() * p["deposit_min"] < share
@@ -639,7 +700,7 @@ def _trace_numpy(plan, phase, n, seed, chunk, batches, image_size):
     batch_offset = (ids % batches) * image_size
     start = _start(plan, rng.random(n), rng.random(n), xp)
     zeros = np.zeros(n)
-    state = (*start, zeros, zeros, zeros, zeros, zeros, zeros, zeros, batch_offset)
+    state = (*start, zeros, zeros, zeros, zeros, zeros, zeros, zeros, batch_offset, zeros)
     p = _plan_values(plan, xp, zeros)
     images = {"nee": np.zeros(batches * image_size), "exit": np.zeros(batches * image_size)}
     totals = np.zeros(_TALLIES)
@@ -699,7 +760,7 @@ def _trace_drjit(plan, phase, n, seed, chunk, batches, image_size, backend_name,
         new = _event(plan, p, phase, xp, rng_state.next_float32, state, deposit)
         return (rng_state, *new)
 
-    initial = (rng, *start, zeros, zeros, zeros, zeros, zeros, zeros, zeros, batch_offset)
+    initial = (rng, *start, zeros, zeros, zeros, zeros, zeros, zeros, zeros, batch_offset, zeros)
     final = dr.while_loop(initial, cond, body)
     tallies = [dr.sum(s) for s in final[8:15]]
     tallies += [dr.sum(dr.square(final[9])), dr.sum(dr.square(final[10]))]
@@ -780,13 +841,15 @@ def _trace_drjit_lanes(plan, phase, n, seed, chunk, batches, image_size, lane_ph
         new[4] = dr.select(more, 0.0, new[4])
         new[5] = dr.select(more, -plan.cos_t, new[5])
         new[6] = dr.select(more, plan.entry_weight, new[6])
+        new[15] = dr.select(more, 0.0, new[15])  # the entry flight did not start at a vertex
         fresh = m.PCG32(rng_state)
         fresh.seed(initstate, m.UInt64(ident))
         rng_state.state = dr.select(more, fresh.state, rng_state.state)
         rng_state.inc = dr.select(more, fresh.inc, rng_state.inc)
         return (rng_state, count, sums, *new)
 
-    initial = (rng, count, sums, *photon, zeros, zeros, zeros, zeros, zeros, zeros, zeros, batch_offset)
+    initial = (rng, count, sums, *photon, zeros, zeros, zeros, zeros, zeros, zeros, zeros, batch_offset,
+               zeros)
     final = dr.while_loop(initial, cond, body)
     sums, state = final[2], final[3:]
     dr.eval(images["nee"], images["exit"], sums, state[10:14])

@@ -1,8 +1,9 @@
 """The tracer's variance reduction changes the noise, never the answer.
 
 The default ``TracerSettings`` trace with importance roulette, the
-expected-value track estimator, roulette on small deposits and photons
-regenerated per SIMD lane. ``PLAIN`` switches all four off (the tracer as it
+expected-value track estimator, roulette on small deposits, photons
+regenerated per SIMD lane and multiple importance sampling of the direction
+after a scattering vertex. ``PLAIN`` switches all five off (the tracer as it
 was before them: one photon per lane, realised-flight track estimator, weight
 roulette only). Each test renders one scene both ways from independent seeds
 and compares them within their own standard errors.
@@ -33,7 +34,8 @@ from renderer.slab_scene import Medium, SlabScene
 from renderer.slab_tracer import TracerSettings, render_slab
 
 #: The tracer without its variance reduction.
-PLAIN = {"estimator": "track", "importance_floor": 0.0, "deposit_floor": 0.0, "lane_photons": 1}
+PLAIN = {"estimator": "track", "importance_floor": 0.0, "deposit_floor": 0.0, "lane_photons": 1,
+         "direction_mis": False}
 
 CASES = {
     # soap in the product's 40 mm slab: optically semi-infinite, ~290 events
@@ -88,9 +90,14 @@ def plain_glow_total():
     return render_slab(GLOW_SCENE, GLOW_MEDIUM, TracerSettings(photons=100_000, seed=31, **PLAIN))
 
 
-@pytest.mark.parametrize("change", [{"importance_floor": 0.5}, {"estimator": "expected"},
-                                    {"deposit_floor": 0.2}, {"lane_photons": 16}, None],
-                         ids=["importance", "expected", "deposit", "lanes", "defaults"])
+#: One variance-reduction technique at a time, switched on in ``PLAIN``.
+TECHNIQUES = {"importance": {"importance_floor": 0.5},
+              "expected": {"estimator": "expected", "direction_mis": False},
+              "direction-mis": {"estimator": "expected", "direction_mis": True},
+              "deposit": {"deposit_floor": 0.2}, "lanes": {"lane_photons": 16}}
+
+
+@pytest.mark.parametrize("change", [*TECHNIQUES.values(), None], ids=[*TECHNIQUES, "defaults"])
 def test_variance_reduction_keeps_the_glow_total(plain_glow_total, change):
     # One pixel of 8 mm over the entry point: its value is the radiance
     # averaged over the glow, and its standard error (from the batches) is
@@ -108,19 +115,39 @@ def test_variance_reduction_keeps_the_glow_total(plain_glow_total, change):
 
 
 def test_each_technique_alone_is_unbiased():
-    # The four switches one at a time against the plain tracer (same scene,
+    # The switches one at a time against the plain tracer (same scene,
     # a 3 mm slab so that the plain runs stay short).
     scene = SlabScene(thickness_mm=3.0, image_shape=(12, 12), pixel_pitch_mm=0.5)
     medium = Medium(0.99, 0.01, parse_phase("hg:0.5"))
     plain = render_slab(scene, medium, TracerSettings(photons=100_000, seed=41, **PLAIN))
     glow = plain.radiance > 0.01 * plain.radiance.max()
-    for i, change in enumerate([{"importance_floor": 0.5}, {"estimator": "expected"},
-                                {"deposit_floor": 0.2}, {"lane_photons": 16}]):
+    for i, change in enumerate(TECHNIQUES.values()):
         settings = TracerSettings(photons=100_001, seed=42 + i, **{**PLAIN, **change})
         other = render_slab(scene, medium, settings)
         z = (other.radiance - plain.radiance)[glow] / np.hypot(other.stderr, plain.stderr)[glow]
         assert 0.5 < np.mean(z**2) < _chi_square_bound(glow.sum()), change
         assert other.energy_total == pytest.approx(1.0, abs=1e-5), change
+
+
+@pytest.mark.parametrize("phase,most", [("hg:0.9", 0.6), ("vmf:25", 0.8)])
+def test_direction_mis_keeps_a_sharp_lobes_image_and_cuts_its_pixel_variance(phase, most):
+    # A sharp forward lobe (p(d . z) up to 190x isotropic for hg:0.9, 50x for vmf:25) is where
+    # the walk's own direction sampling spikes; the balance heuristic bounds each deposit by
+    # min(p_in, p_z). The wax slab at 0.3 mm pixels, with and without, from independent seeds:
+    # the same image (block chi-square), and at equal photons a median pixel variance at most
+    # ``most`` x (measured 0.40 and 0.58 here; 0.3-0.4x on the bundled wax samples' 192 x 192
+    # images, where the time per photon grows 1.2x: ``benchmarks/results/slab_tracer.md``).
+    scene = SlabScene(image_shape=(32, 32), pixel_pitch_mm=0.3)
+    medium = Medium(1.96, 0.04, parse_phase(phase))
+    off = render_slab(scene, medium, TracerSettings(photons=200_000, seed=51, direction_mis=False))
+    on = render_slab(scene, medium, TracerSettings(photons=200_000, seed=52))
+    glow = off.radiance > 0.01 * off.radiance.max()
+    z = (on.radiance - off.radiance)[glow] / np.hypot(on.stderr, off.stderr)[glow]
+    ratio = float(np.median((on.stderr[glow] / off.stderr[glow]) ** 2))
+    print(f"{phase}: {glow.sum()} pixels, mean z^2 {np.mean(z**2):.3f}, median variance ratio {ratio:.2f}")
+    assert glow.sum() >= 300
+    assert 0.5 < np.mean(z**2) < _chi_square_bound(glow.sum())
+    assert ratio < most
 
 
 def test_importance_roulette_reports_what_it_skipped():
