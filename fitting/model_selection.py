@@ -16,12 +16,15 @@ has a Monte Carlo error too (``delta_bic_stderr``: twice the two families'
 ``log_likelihood_stderr`` in quadrature; their verification renders share a
 seed, but their errors were measured to be uncorrelated); a family is
 indistinguishable from the winner while its difference is under 10 plus
-twice that error. Families too close to call that way are verified again
-with 4x the photons, with the winner (``REFINE_ROUNDS`` times at most), so
-the verification's photons go where the ranking needs them: a clear winner
-costs one 16x render per family. Likewise only the winner is polished
-(``fitting.optimise``, stage 3) when its renders were too noisy for the data,
-and the rivals its polish could have beaten unfairly (:func:`_polish_contenders`).
+twice that error. Only the winner is polished (``fitting.optimise``, stage 3)
+when its renders were too noisy for the data, and the rivals its polish could
+have beaten unfairly (:func:`_polish_contenders`). Families still too close
+to call after that are verified again with 4x the photons, with the winner
+(``REFINE_ROUNDS`` times at most; a new winner is polished in turn), so the
+verification's photons go where the ranking needs them: a clear winner costs
+one 16x render per family. (Refined before the polish, the pre-polish ranking's
+close families were refined for nothing: the polish's gain, 2,000-5,000 in
+log L on the soap benchmark truth, separated them anyway; 11 s of 79.)
 
 The local stages are a race (:func:`_race`): every family's global stage runs first and its optimum
 is verified with 4x the photons; then the local stages run best first, and a family whose global
@@ -157,6 +160,7 @@ def fit_families(measurement: Measurement, names: list[str] | None = None, fit_m
             starts[name] = global_fit(measurement, fam, settings, progress=stage_progress(name))
         results = _race(measurement, families, starts, settings, stage_progress)
     entries = _ranked(results, families, n_pixels)
+    entries = _polish_contenders(measurement, families, results, entries, settings, n_pixels, progress)
     for _ in range(REFINE_ROUNDS):
         close = _too_close(entries)
         if not close:
@@ -167,7 +171,8 @@ def fit_families(measurement: Measurement, names: list[str] | None = None, fit_m
                           "best_log_likelihood": results[name].log_likelihood})
             results[name] = refine_verification(measurement, families[name], results[name])
         entries = _ranked(results, families, n_pixels)
-    entries = _polish_contenders(measurement, families, results, entries, settings, n_pixels, progress)
+        # a new winner is polished too (the polished ones are not polished again)
+        entries = _polish_contenders(measurement, families, results, entries, settings, n_pixels, progress)
     winner = entries[0]
     predicted = "apple" if winner["has_vmf_forward_lobe"] else "teardrop"
     agrees = None if shape_class in (None, "unknown") else (shape_class == predicted)
@@ -193,17 +198,34 @@ def _polish_contenders(measurement, families, results, entries, settings, n_pixe
     (``POLISH_RIVALS`` at most). Measured on the 256 x 256 soap benchmark truth
     (``hg:0.5``): the winner's polish alone handed the win to ``hg+iso`` (0.94 hg:0.528 + 0.06 iso)
     over an unpolished ``hg`` whose local optimum was 1,400 in log L below the truth's.
+
+    A rival nested in a polished family or nesting it (:meth:`Family.nests`: ``hg`` in
+    ``hg+iso``) is not polished. Nested in it: the larger family's maximum likelihood is at least
+    its own, so polished it could lead only by its smaller BIC penalty (log n per parameter, 11
+    for 256 x 256 pixels), far inside the verification's noise. Nesting it: polished, its extra
+    component would fit the render noise and win by it (measured on that truth after the
+    direction MIS, ``renderer.slab_tracer``: ``hg+vmf`` polished, 0.96 ``hg:0.519`` + 0.04 of a
+    backward vMF, beat the polished ``hg`` by 33 in log L with standard errors of 120; 124 s
+    for all families), while a second lobe the data need beats the single lobe unpolished, by
+    far more than a polish gains. Either way it stays ranked, and is reported as
+    indistinguishable when it is.
+
+    Families polished before (``status["polish_gain"]``, the log-likelihood their polish gained,
+    0 when their renders were quiet enough) are not polished again; their gains count.
     """
-    polished, gain = set(), 0.0
+    polished = {name for name, r in results.items() if "polish_gain" in r.status}
+    gain = max([results[name].status["polish_gain"] for name in polished], default=0.0)
     for _ in range(1 + POLISH_RIVALS):
         contenders = [e for e in entries if e["family"] not in polished
-                      and not e.get("status", {}).get("local", {}).get("skipped")]
+                      and not e.get("status", {}).get("local", {}).get("skipped")
+                      and not any(families[p].nests(families[e["family"]])
+                                  or families[e["family"]].nests(families[p]) for p in polished)]
         if not contenders:
             break
         rival = contenders[0]
-        if rival is not entries[0] and rival["delta_bic"] > (
-                RACE_GAIN_FACTOR * 2.0 * gain + 2.0 * rival["delta_bic_stderr"]):
-            break
+        if rival is not entries[0] and (gain <= 0.0 or rival["delta_bic"] > (
+                RACE_GAIN_FACTOR * 2.0 * gain + 2.0 * rival["delta_bic_stderr"])):
+            break  # no polish gain: nothing unfair to make up for (a close call is refined instead)
         name = rival["family"]
         before = results[name].log_likelihood
 
@@ -211,9 +233,10 @@ def _polish_contenders(measurement, families, results, entries, settings, n_pixe
             if progress is not None:
                 progress({"family": name, **info})
 
-        results[name] = polish_fit(measurement, families[name], results[name], settings, progress=polish_progress)
+        fit = polish_fit(measurement, families[name], results[name], settings, progress=polish_progress)
+        results[name] = replace(fit, status={**fit.status, "polish_gain": fit.log_likelihood - before})
         polished.add(name)
-        gain = max(gain, results[name].log_likelihood - before)
+        gain = max(gain, fit.log_likelihood - before)
         entries = _ranked(results, families, n_pixels)
     return entries
 

@@ -8,8 +8,8 @@ three stages with a growing photon budget:
 
 1. **global**: NLopt ``GN_CRS2_LM`` (controlled random search with local
    mutation) with ``global_evaluations`` renders of ``photons`` photons;
-2. **local**: NLopt ``LN_BOBYQA`` from the global optimum, with 4x the
-   photons, relative tolerance ``xtol_rel`` on the unit coordinates and at
+2. **local**: NLopt ``LN_BOBYQA`` from the global optimum, with
+   ``LOCAL_PHOTONS_FACTOR`` (2) x the photons, relative tolerance ``xtol_rel`` on the unit coordinates and at
    most ``local_evaluations`` renders;
 3. **polish** (``polish=True``, and for the winner of ``fitting.model_selection``):
    when a render at the local optimum is noisier than the data (its
@@ -84,7 +84,8 @@ class FitSettings:
     Attributes
     ----------
     photons : int
-        Photons per render in the global stage (4x local, 16x verification).
+        Photons per render in the global stage (``LOCAL_PHOTONS_FACTOR`` = 2x in the local
+        stage, ``VERIFY_PHOTONS_FACTOR`` = 16x in the verification).
     global_evaluations, local_evaluations : int
         Render budgets of the two search stages.
     xtol_rel : float
@@ -169,8 +170,12 @@ class FitResult:
 #: photon has its own random stream (``renderer.slab_tracer``; ``tests/test_common_random_numbers.py``).
 FIT_TRACER_OVERRIDES = {"deposit_floor": 0.0}
 
-#: Photons of the local stage's renders, in multiples of ``FitSettings.photons``.
-LOCAL_PHOTONS_FACTOR = 4
+#: Photons of the local stage's renders, in multiples of ``FitSettings.photons``. 2 since the
+#: tracer's direction MIS (``TracerSettings.direction_mis``) halved a render's per-pixel variance
+#: at equal photons (0.43-0.69x on the samples' scene: ``benchmarks/results/slab_tracer.md``), so
+#: the local stage's renders are as quiet as its 4x were before; all families on the 256 x 256
+#: soap benchmark truth: 121-140 s with 4x (two rivals polished), 74 s with 2x.
+LOCAL_PHOTONS_FACTOR = 2
 #: Polish (module docstring) when the render's variance at the local optimum exceeds this multiple
 #: of the data's (median over the glow, :meth:`ForwardModel.render_noise_share`); the polish's
 #: photons are those that bring it to ``POLISH_TARGET_SHARE`` (:func:`polish_photons`, re-measured
@@ -210,6 +215,7 @@ class ForwardModel:
         reg = measurement.registration
         self.entry_sigma_px = float(reg.entry_uncertainty_px) if reg.source == "image" else 0.0
         self._weights = None
+        self._last = None  # (values, photons, seed, render): the last render, for :meth:`render`
 
     def reset_weights(self) -> None:
         """Forget the reference render variance of the weights (at the start of a search stage).
@@ -275,9 +281,7 @@ class ForwardModel:
         without it the weights are the data's variance alone, the same for every family (model
         selection compares those).
         """
-        render = render_slab(self.scene, self.medium(values), TracerSettings(
-            photons=photons, seed=seed, batches=8, keep_batches=True, **FIT_TRACER_OVERRIDES))
-        self.renders += 1
+        render = self.render(values, photons, seed)
         m = self.measurement
         image, variance = m.cells_from_render(render.radiance, render.stderr**2, render.batch_radiance)
         extra = None
@@ -290,6 +294,24 @@ class ForwardModel:
         like, _ = profile_entry_shift(lambda model, model_variance: self._likelihood(model, model_variance, extra),
                                       image, variance, self.entry_sigma_px)
         return like, render
+
+    def render(self, values, photons: int, seed: int):
+        """The forward model's render at natural parameter ``values`` (``renderer.slab_tracer``).
+
+        The same parameters (to 1e-12), photons and seed as the last render return that render
+        again rather than tracing it twice (the polish's last photon probe is its search's first
+        point); :attr:`renders` counts the renders traced.
+        """
+        values = np.asarray(values, dtype=float)
+        last = self._last
+        if (last is not None and last[1] == photons and last[2] == seed and last[0].shape == values.shape
+                and np.allclose(last[0], values, rtol=1e-12, atol=1e-15)):
+            return last[3]
+        render = render_slab(self.scene, self.medium(values), TracerSettings(
+            photons=photons, seed=seed, batches=8, keep_batches=True, **FIT_TRACER_OVERRIDES))
+        self.renders += 1
+        self._last = (values.copy(), int(photons), int(seed), render)
+        return render
 
     def _likelihood(self, image, variance, weight_variance=None) -> LikelihoodResult:
         """The measurement's likelihood (RAW or posterised) of a render sampled on its grid."""

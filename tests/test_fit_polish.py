@@ -47,12 +47,25 @@ def test_the_polish_asks_for_the_photons_that_quiet_its_renders(share, expected)
 
 
 def test_quiet_renders_are_not_polished():
-    # soap_hg with 480k local photons: the render's variance is 1.7-1.9x the data's (measured),
-    # under POLISH_NOISE_SHARE = 2; at the default 120k it is 6.5x and the polish takes 480k
+    # soap_hg with 480k local photons: the render's variance is under POLISH_NOISE_SHARE = 2 x the
+    # data's (measured 1.7-1.9x before the tracer's direction MIS, which halved it)
     measurement = load_measurement(SAMPLES / "soap_hg.dng")
-    fit = fit_family(measurement, family("hg"), FitSettings(photons=120_000, global_evaluations=8,
-                                                            local_evaluations=8))
+    fit = fit_family(measurement, family("hg"), FitSettings(photons=480_000 // LOCAL_PHOTONS_FACTOR,
+                                                            global_evaluations=8, local_evaluations=8))
     assert "polish" not in fit.status and fit.status["polish_share"] <= POLISH_NOISE_SHARE
+
+
+def test_a_render_asked_for_twice_is_traced_once():
+    # the polish's last photon probe is its search's first point (same parameters, photons, seed)
+    from fitting.optimise import ForwardModel
+
+    model = ForwardModel(load_measurement(SAMPLES / "soap_hg.dng"), family("hg"))
+    first, render = model.score([0.5], 4_000, 3, weighted=False)
+    again, render_again = model.score([0.5 * (1 + 1e-14)], 4_000, 3, weighted=False)
+    assert model.renders == 1 and render_again is render and again.log_likelihood == first.log_likelihood
+    for values, photons, seed in [([0.5], 4_000, 4), ([0.5], 8_000, 3), ([0.51], 4_000, 3)]:
+        model.score(values, photons, seed)
+    assert model.renders == 4
 
 
 #: The samples fitted at the default budget in CI; SLABFIT_SLOW=full adds wax_hg (167 s). wax_mix

@@ -170,11 +170,13 @@ def test_a_given_entry_point_stays_where_the_sidecar_put_it():
 
 
 def test_a_rival_the_winners_polish_could_have_beaten_unfairly_is_polished_too(monkeypatch):
-    # stand-ins: hg+iso leads unpolished (-1000) and its polish gains 150; hg then trails it by
-    # 190 in log L (371 in BIC), under RACE_GAIN_FACTOR x the gain (600 in BIC: its own noisy
-    # optimum may cost it more), is polished, gains 300 and wins; vmf trails by 4,150, beyond
-    # any polish gain, and is left as it is
-    table = {"hg+iso": (-1000.0, -850.0), "hg": (-1040.0, -740.0), "vmf": (-6000.0, -5000.0)}
+    # stand-ins: vmf leads unpolished (-1000) and its polish gains 150; hg then trails it by
+    # 190 in log L (380 in BIC), under RACE_GAIN_FACTOR x the gain (600 in BIC: its own noisy
+    # optimum may cost it more), is polished, gains 300 and wins. vmf+iso (-1010) trails the
+    # polished hg by 270 (549 in BIC), within 2 x the gain, but nests vmf (polished): it is left
+    # as it is, and so is hg+hg (-1060), which nests hg; hg+vmf trails by 5,260, beyond any polish gain
+    table = {"vmf": (-1000.0, -850.0), "hg": (-1040.0, -740.0), "vmf+iso": (-1010.0, -700.0),
+             "hg+hg": (-1060.0, -600.0), "hg+vmf": (-6000.0, -5000.0)}
     polished = []
 
     def fit_family(measurement, fam, settings=None, progress=None, polish=True):
@@ -186,7 +188,23 @@ def test_a_rival_the_winners_polish_could_have_beaten_unfairly_is_polished_too(m
 
     monkeypatch.setattr(selection, "fit_family", fit_family)
     monkeypatch.setattr(selection, "polish_fit", polish_fit)
+    # five families: the race's path (global optima 1,000 below the local ones: none is skipped)
+    monkeypatch.setattr(selection, "global_fit", lambda measurement, fam, settings=None, progress=None:
+                        _fake_result(fam.name, table[fam.name][0] - 1000.0, 1.0))
+    monkeypatch.setattr(selection, "continue_fit", lambda measurement, fam, result, settings=None,
+                        progress=None, polish=True: replace(result, log_likelihood=table[fam.name][0]))
     monkeypatch.setattr(selection, "refine_verification", lambda measurement, fam, result, factor=4: result)
     report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), list(table))
-    assert polished == ["hg+iso", "hg"]
+    assert polished == ["vmf", "hg"]
+    assert report.best["family"] == "hg"
+    by_name = {e["family"]: e for e in report.families}
+    assert by_name["hg"]["status"]["polish_gain"] == pytest.approx(300.0)
+    assert "polish_gain" not in by_name["vmf+iso"]["status"]
+
+
+def test_a_rival_is_not_polished_when_the_winners_polish_gained_nothing(stand_in_fits):
+    # hg's polish (the stand-in) gains nothing: vmf, within the noise of it, is refined, not polished
+    report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), ["hg", "vmf"])
+    refined, polished = stand_in_fits
+    assert polished == ["hg"] and sorted(refined) == ["hg", "vmf"]
     assert report.best["family"] == "hg"
