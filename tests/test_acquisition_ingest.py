@@ -79,8 +79,11 @@ def test_noise_model_recovers_the_sensor(tmp_path, seed):
     # The read-noise term b is the intercept of variance against signal: it needs dark patches.
     # SCENE's 12.8 mm field is nearly all glow, which left b to extrapolation (it swung from 0 to
     # 15 DN^2 with the render seed); a 38 mm field, like a real photo's, has the background.
+    # The render's own texture is noise the photo's model sees too: at 600k photons, with the
+    # tracer's direction MIS (less correlated between neighbours), b came out 3.9-4.6 DN^2 and a
+    # 0.47-0.48 (without it 2.3-3.1 and 0.50); at 2.4M 2.25-2.27 and 0.50.
     scene = SlabScene(image_shape=(256, 256), pixel_pitch_mm=0.15, travel_direction_px=DIRECTION)
-    render = render_slab(scene, MEDIUM, TracerSettings(photons=600_000, seed=seed))
+    render = render_slab(scene, MEDIUM, TracerSettings(photons=2_400_000, seed=seed))
     render.radiance = ndimage.gaussian_filter(render.radiance, 1.0)
     path = tmp_path / "photo.dng"
     acq = write_synthetic_acquisition(path, scene, MEDIUM, render=render, seed=3, include_entry_px=False)

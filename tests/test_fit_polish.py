@@ -18,9 +18,10 @@ SETTINGS = dict(photons=8_000, global_evaluations=12, local_evaluations=12)
 
 @pytest.mark.parametrize("seed", [1, 2])
 def test_polish_recovers_a_sharp_hg_lobe_that_noisy_renders_miss(seed, monkeypatch):
-    # wax_hg: truth hg:0.9 in wax. Measured at these budgets: without the polish g = 0.858 (seed 1)
-    # and 0.832 (seed 2), the local stage's 32k-photon renders being 16-40x noisier than the data;
-    # polished (128k photons): 0.897 and 0.902. Tolerance: the issue's 0.02 on C-bar (= g). The
+    # wax_hg: truth hg:0.9 in wax. Measured at these budgets (before the tracer's direction MIS,
+    # local stage at 4x): without the polish g = 0.858 (seed 1) and 0.832 (seed 2), the local
+    # stage's 32k-photon renders being 16-40x noisier than the data; polished (128k photons):
+    # 0.897 and 0.902. Tolerance: the issue's 0.02 on C-bar (= g). The
     # polish's cap is 16x the photons here (128k) to keep the test small; it is reached.
     import fitting.optimise as optimise
 
@@ -68,11 +69,11 @@ def test_a_render_asked_for_twice_is_traced_once():
     assert model.renders == 4
 
 
-#: The samples fitted at the default budget in CI; SLABFIT_SLOW=full adds wax_hg (167 s). wax_mix
-#: is not among them: at the default budget its D_C is render-noise-limited (README).
+#: The samples fitted at the default budget in CI; SLABFIT_SLOW=full adds wax_hg (88 s) and the
+#: two-lobe wax_mix (224 s).
 ACCURACY_CASES = ["soap_hg", "soap_vmf", "wax_vmf"]
 if FULL:
-    ACCURACY_CASES += ["wax_hg"]
+    ACCURACY_CASES += ["wax_hg", "wax_mix"]
 
 
 @pytest.mark.slow
@@ -80,9 +81,10 @@ if FULL:
 def test_a_fit_meets_the_issues_accuracy_on_the_samples(name):
     # issue 5: |C-bar - truth| <= 0.02 and |D_C - truth| <= 0.05 on synthetic DNGs of soap- and
     # wax-like slabs, each fitted with its own family at the default budget. Measured (C-bar / D_C
-    # errors): soap_hg 0.0021 / 0.0019, soap_vmf 0.0021 / 0.0014, wax_vmf 0.0003 / 0.0032 (118 s),
-    # wax_hg 0.0004 / 0.0052 (167 s; it missed D_C by 0.068 while the polish's photons were
-    # capped at 1.92M; polish_photons now asks for the 7.68M cap).
+    # errors): soap_hg 0.0010 / 0.0009 (13 s), soap_vmf 0.0023 / 0.0016 (13 s), wax_vmf
+    # 0.0007 / 0.0071 (92 s), wax_hg 0.0005 / 0.0066 (88 s; it missed D_C by 0.068 while the
+    # polish's photons were capped at 1.92M), the two-lobe wax_mix 0.0007 / 0.015 (224 s; 0.124
+    # before the tracer's direction MIS, its renders then 2.3x noisier than the data at the cap).
     import json
 
     from renderer.phase import parse_phase
