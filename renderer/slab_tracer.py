@@ -25,6 +25,13 @@ from the laser can. Each photon
    change across the boundary. At a scattering vertex the weight is
    multiplied by the albedo (implicit absorption) and the photon scatters
    with the phase function's inverse-CDF sampler;
+   with ``direction_mis`` (the default) the deposit of each flight that
+   starts at a scattering vertex is combined, by the balance heuristic,
+   with a deposit along a second direction drawn from the phase function
+   about +z: ``p(d . z)`` spikes for a sharp lobe when the walk turns
+   towards the camera, and the pair (weights ``p_in / (p_in + p_z)``
+   each, ``p_in`` the walk's density of the direction) is unbiased with
+   no term above ``min(p_in, p_z)`` times the track integral;
 4. plays Russian roulette below 1e-3 of its entry weight, and where an
    estimate of its remaining contribution to the image, ``w exp(-d /
    delta)`` (d the distance to the field of view's disk, delta the
@@ -500,7 +507,7 @@ def _event(plan: _Plan, p: dict, phase, xp: ArrayNamespace, rnd: Callable, state
     if plan.image and plan.track_samples:
         _deposit_track(plan, p, phase, xp, rnd, x, y, z, dx, dy, dz, w,
                        to_face if plan.expected_track else step, batch_offset, deposit,
-                       p_in if plan.direction_mis else None)
+                       p_in if plan.direction_mis else None, from_walk=True)
     x = x + step * dx
     y = y + step * dy
     z = xp.minimum(z + step * dz, 0.0)
@@ -608,11 +615,11 @@ def _deposit_toward_camera(plan: _Plan, p: dict, phase, xp: ArrayNamespace, rnd:
     cos_in = xp.clip(in_x * bx + in_y * by + in_z * bz, -1.0, 1.0)
     p_in = phase.pdf(cos_in, xp)
     _deposit_track(plan, p, phase, xp, rnd, x, y, z, bx, by, bz, w, length, batch_offset, deposit,
-                   p_in)
+                   p_in, from_walk=False)
 
 
 def _deposit_track(plan: _Plan, p: dict, phase, xp: ArrayNamespace, rnd: Callable, x, y, z,
-                   dx, dy, dz, w, length, batch_offset, deposit, p_in=None):
+                   dx, dy, dz, w, length, batch_offset, deposit, p_in=None, from_walk=True):
     """Track-length estimate of the camera image along one free flight.
 
     The radiance the flight adds to the top face along +z is
@@ -629,10 +636,13 @@ def _deposit_track(plan: _Plan, p: dict, phase, xp: ArrayNamespace, rnd: Callabl
     the flight length, so the same formulas hold with the log-attenuation
     slope sigma_t dz replaced by sigma_t (dz - 1) <= 0.
 
-    ``p_in`` (``TracerSettings.direction_mis``): the density with which the flight's direction
-    was drawn from the phase function about the previous one; where it is positive the
-    deposit carries the balance heuristic's weight ``p_in / (p_in + p(dz))``
-    (:func:`_deposit_toward_camera` deposits the other strategy's share).
+    ``p_in`` (``TracerSettings.direction_mis``): the density of the flight's direction under
+    the phase function about the previous one; the deposit carries the balance heuristic's
+    weight ``p_in / (p_in + p(dz))`` (:func:`_deposit_toward_camera` deposits the other
+    strategy's share). On the walk's own flights (``from_walk``) ``p_in = 0`` marks a flight
+    that did not start at a scattering vertex (weight 1); on the second strategy's it is a
+    density that underflowed (a sharp vMF lobe's far side: weight 0, as the walk could not
+    have drawn that direction).
     """
     # with direction_mis the flight and the second strategy's direction share the points
     k_samples = max(plan.track_samples // 2, 1) if plan.direction_mis else plan.track_samples
@@ -650,7 +660,8 @@ def _deposit_track(plan: _Plan, p: dict, phase, xp: ArrayNamespace, rnd: Callabl
     share = (w * p["sigma_s"] * p_z) * (xp.exp(p["sigma_t"] * z) * integral) * (
         p["nee_scale"] * (1.0 / k_samples))
     if p_in is not None:
-        share = share * xp.where(p_in > 0.0, p_in / xp.maximum(p_in + p_z, 1e-30), 1.0)
+        weight = p_in / xp.maximum(p_in + p_z, 1e-30)
+        share = share * (xp.where(p_in > 0.0, weight, 1.0) if from_walk else weight)
     if plan.deposit_min > 0.0:  # roulette on small deposits: expected share unchanged
         small = share < p["deposit_min"]
         keep = rnd() * p["deposit_min"] < share

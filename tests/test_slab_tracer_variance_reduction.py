@@ -150,6 +150,22 @@ def test_direction_mis_keeps_a_sharp_lobes_image_and_cuts_its_pixel_variance(pha
     assert ratio < most
 
 
+@pytest.mark.parametrize("phase", ["vmf:60", "vmf:100"])
+def test_direction_mis_keeps_a_lobe_whose_far_side_underflows(phase):
+    # vMF lobes of kappa > ~44 underflow to 0 in float32 on their far side: the second strategy's
+    # direction then has p_in = 0, which must weigh 0 (the walk could not have drawn it), not 1
+    # as the walk's own flights that did not start at a vertex do; it once made the image 1.7e5x
+    # too bright at kappa 60. A dim, spiky glow (transport mean free path ~60 mm): the glow's
+    # total over one 8 mm pixel, whose standard error is exact, within 4 sigma.
+    medium = Medium(0.99, 0.01, parse_phase(phase))
+    off = render_slab(GLOW_SCENE, medium, TracerSettings(photons=400_000, seed=61, direction_mis=False))
+    on = render_slab(GLOW_SCENE, medium, TracerSettings(photons=400_000, seed=62))
+    diff = float(on.radiance[0, 0] - off.radiance[0, 0])
+    sigma = float(math.hypot(on.stderr[0, 0], off.stderr[0, 0]))
+    print(f"{phase}: {on.radiance[0, 0]:.4g} vs {off.radiance[0, 0]:.4g}, z = {diff / sigma:+.2f}")
+    assert sigma > 0.0 and abs(diff) < 4.0 * sigma
+
+
 def test_importance_roulette_reports_what_it_skipped():
     scene = SlabScene(image_shape=(16, 16), pixel_pitch_mm=0.5)
     medium = Medium(0.99, 0.01, parse_phase("hg:0.5"))
