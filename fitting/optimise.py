@@ -184,6 +184,9 @@ LOCAL_PHOTONS_FACTOR = 2
 #: photosites, truths of 16M-64M photons) at the default budget: soap_hg's local optimum at a share
 #: of 6.5 had g 0.489, polished (480k photons, share 1.7) 0.4991; wax hg:0.9 is 11x noisier than
 #: the data at 1.92M photons (g 0.8947, D_C off by 0.068), at 7.68M 2.6x (g 0.8996, D_C 0.005).
+#: With the tracer's direction MIS (renders half as noisy) the polish's photons fell under the cap:
+#: wax_hg 4.71M (share 1.4, D_C off by 0.007, 88 s), the two-lobe wax_mix 4.44M (share 1.5, D_C
+#: off by 0.015, 224 s; 0.124 at the 7.68M cap before, its renders then 2.3x the data's noise).
 POLISH_NOISE_SHARE = 2.0
 POLISH_TARGET_SHARE = 2.0
 POLISH_MARGIN = 1.25
