@@ -211,15 +211,17 @@ def _polish_contenders(measurement, families, results, entries, settings, n_pixe
     indistinguishable when it is.
 
     Families polished before (``status["polish_gain"]``, the log-likelihood their polish gained,
-    0 when their renders were quiet enough) are not polished again; their gains count.
+    0 when their renders were quiet enough) are not polished again; their gains count. The winner
+    is always polished, nested or not (a refined ranking may put an unpolished one first).
     """
     polished = {name for name, r in results.items() if "polish_gain" in r.status}
     gain = max([results[name].status["polish_gain"] for name in polished], default=0.0)
     for _ in range(1 + POLISH_RIVALS):
         contenders = [e for e in entries if e["family"] not in polished
                       and not e.get("status", {}).get("local", {}).get("skipped")
-                      and not any(families[p].nests(families[e["family"]])
-                                  or families[e["family"]].nests(families[p]) for p in polished)]
+                      and (e is entries[0] or not any(families[p].nests(families[e["family"]])
+                                                      or families[e["family"]].nests(families[p])
+                                                      for p in polished))]
         if not contenders:
             break
         rival = contenders[0]

@@ -208,3 +208,28 @@ def test_a_rival_is_not_polished_when_the_winners_polish_gained_nothing(stand_in
     refined, polished = stand_in_fits
     assert polished == ["hg"] and sorted(refined) == ["hg", "vmf"]
     assert report.best["family"] == "hg"
+
+
+def test_a_winner_the_refinement_puts_first_is_polished_even_when_it_nests_a_polished_one(monkeypatch):
+    # hg leads (-1000) and is polished (+100); hg+iso (-1010) nests it and is not polished as a
+    # rival; their verification errors (100 each) leave them too close to call, and the refined
+    # verification puts hg+iso first (-800 against -950): the new winner is polished in turn
+    table = {"hg": (-1000.0, -900.0, -950.0), "hg+iso": (-1010.0, -800.0, -800.0)}
+    polished = []
+
+    def fit_family(measurement, fam, settings=None, progress=None, polish=True):
+        return _fake_result(fam.name, table[fam.name][0], 100.0)
+
+    def polish_fit(measurement, fam, result, settings=None, progress=None):
+        polished.append(fam.name)
+        return replace(result, log_likelihood=table[fam.name][1] if fam.name == "hg" else result.log_likelihood + 5.0)
+
+    def refine_verification(measurement, fam, result, factor=4):
+        return replace(result, log_likelihood=table[fam.name][2], log_likelihood_stderr=1.0)
+
+    monkeypatch.setattr(selection, "fit_family", fit_family)
+    monkeypatch.setattr(selection, "polish_fit", polish_fit)
+    monkeypatch.setattr(selection, "refine_verification", refine_verification)
+    report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), list(table))
+    assert polished == ["hg", "hg+iso"]
+    assert report.best["family"] == "hg+iso"
