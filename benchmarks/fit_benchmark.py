@@ -21,6 +21,9 @@ noise is small next to what is measured. Written to
 The machine is shared: the 1-minute load average is recorded with each
 run; medians and ratios measured in one run are what to quote.
 
+Each section is written as soon as it is done (the others, until rerun, are the previous
+run's, and ``fit.md`` names their commit), so a stopped run keeps its finished sections.
+
 Usage::
 
     .venv/bin/python benchmarks/fit_benchmark.py [--quick] [--repeats N] [--coverage N] [--only SECTION]
@@ -244,31 +247,43 @@ def main(argv=None) -> int:
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
                             text=True).stdout.strip()
     sections = set(args.only or ["time", "families", "coverage"])
-    previous = json.loads((RESULTS / "fit.json").read_text()) if args.only and (RESULTS / "fit.json").exists() else {}
+    # the sections not (yet) rerun are the previous run's, and fit.md says so
+    previous = json.loads((RESULTS / "fit.json").read_text()) if (RESULTS / "fit.json").exists() else {}
     results = {"date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
                "commit": commit, "budgets": previous.get("budgets", budgets)}
+    before = previous.get("truth_photons", {k: 8_000_000 for k in ("time", "families", "coverage")})
+    results["time_against_error"] = previous.get("time_against_error", [])
+    results["all_families"] = previous.get("all_families")
+    results["coverage"] = previous.get("coverage", [])
+    done = []
+
+    def checkpoint(section: str) -> None:
+        """Write what is measured so far (a stopped run keeps its finished sections)."""
+        done.append(section)
+        results["truth_photons"] = {k: (dict(TRUTH_PHOTONS) if k in done else before.get(k, 8_000_000))
+                                    for k in ("time", "families", "coverage")}
+        if set(done) != {"time", "families", "coverage"}:
+            results["sections_rerun"] = sorted(done)
+            results["other_sections_from"] = previous.get("commit", "?")
+        else:
+            results.pop("sections_rerun", None)
+            results.pop("other_sections_from", None)
+        write(results)
+        print(f"{section} done: wrote {RESULTS / 'fit.md'}", file=sys.stderr, flush=True)
+
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         if "time" in sections:
             results["budgets"] = budgets
             results["time_against_error"] = time_against_error(folder, args.repeats, budgets)
-        else:
-            results["time_against_error"] = previous.get("time_against_error", [])
+            checkpoint("time")
         if "families" in sections and not args.quick:
             results["all_families"] = all_families(folder)
-        else:
-            results["all_families"] = previous.get("all_families")
+            print(f"all families: {results['all_families']}", file=sys.stderr, flush=True)
+            checkpoint("families")
         if "coverage" in sections and args.coverage:
             results["coverage"] = coverage(folder, args.coverage)
-        else:
-            results["coverage"] = previous.get("coverage", [])
-    before = previous.get("truth_photons", {k: 8_000_000 for k in ("time", "families", "coverage")})
-    results["truth_photons"] = {k: (dict(TRUTH_PHOTONS) if k in sections else before.get(k, 8_000_000))
-                                for k in ("time", "families", "coverage")}
-    if args.only:
-        results["sections_rerun"] = sorted(sections)
-        results["other_sections_from"] = previous.get("commit", "?")
-    write(results)
+            checkpoint("coverage")
     print(f"wrote {RESULTS / 'fit.md'}")
     return 0
 
