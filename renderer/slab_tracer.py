@@ -498,10 +498,7 @@ def _event(plan: _Plan, p: dict, phase, xp: ArrayNamespace, rnd: Callable, state
     # -- free flight to the next collision or face ------------------------------
     flight = -xp.log(xp.maximum(1.0 - rnd(), 1e-30)) * p["inv_sigma_t"]
     up = dz > 0.0
-    down = dz < 0.0
-    to_top = xp.where(up, -z / xp.where(up, dz, 1.0), _BIG)
-    to_bottom = xp.where(down, (p["z_bottom"] - z) / xp.where(down, dz, -1.0), _BIG)
-    to_face = xp.maximum(xp.minimum(to_top, to_bottom), 0.0)
+    to_face = _distance_to_face(p, z, dz, xp)
     hit = flight >= to_face
     step = xp.minimum(flight, to_face)
     if plan.image and plan.track_samples:
@@ -589,6 +586,15 @@ def _event(plan: _Plan, p: dict, phase, xp: ArrayNamespace, rnd: Callable, state
             batch_offset, p_in)
 
 
+def _distance_to_face(p: dict, z, dz, xp: ArrayNamespace):
+    """Distance along a ray at depth ``z`` with vertical direction ``dz`` to the face it meets."""
+    up = dz > 0.0
+    down = dz < 0.0
+    to_top = xp.where(up, -z / xp.where(up, dz, 1.0), _BIG)
+    to_bottom = xp.where(down, (p["z_bottom"] - z) / xp.where(down, dz, -1.0), _BIG)
+    return xp.maximum(xp.minimum(to_top, to_bottom), 0.0)
+
+
 def _deposit_toward_camera(plan: _Plan, p: dict, phase, xp: ArrayNamespace, rnd: Callable, x, y, z,
                            in_x, in_y, in_z, w, batch_offset, deposit):
     """The second strategy of ``TracerSettings.direction_mis`` at a scattering vertex.
@@ -607,11 +613,7 @@ def _deposit_toward_camera(plan: _Plan, p: dict, phase, xp: ArrayNamespace, rnd:
     cos_z, sin_z = phase.sample_cos_sin(rnd(), xp)
     phi = (2.0 * math.pi) * rnd()
     bx, by, bz = sin_z * xp.cos(phi), sin_z * xp.sin(phi), cos_z
-    up = bz > 0.0
-    down = bz < 0.0
-    to_top = xp.where(up, -z / xp.where(up, bz, 1.0), _BIG)
-    to_bottom = xp.where(down, (p["z_bottom"] - z) / xp.where(down, bz, -1.0), _BIG)
-    length = xp.maximum(xp.minimum(to_top, to_bottom), 0.0)
+    length = _distance_to_face(p, z, bz, xp)
     cos_in = xp.clip(in_x * bx + in_y * by + in_z * bz, -1.0, 1.0)
     p_in = phase.pdf(cos_in, xp)
     _deposit_track(plan, p, phase, xp, rnd, x, y, z, bx, by, bz, w, length, batch_offset, deposit,
