@@ -69,9 +69,6 @@ REFINE_ROUNDS = 1
 #: skipped, and the multiple of the largest local gain seen that a global optimum may trail by.
 RACE_MIN_REFINED = 3
 RACE_GAIN_FACTOR = 2.0
-#: Rivals of the winner polished as well when its polish's gain could have decided the ranking
-#: (:func:`_polish_contenders`).
-POLISH_RIVALS = 2
 
 
 @dataclass
@@ -194,34 +191,33 @@ def _polish_contenders(measurement, families, results, entries, settings, n_pixe
     the data's, and its log-likelihood gains by as much as that noise had cost. A rival left
     unpolished carries the same handicap, maybe a larger one: while it trails the polished winner
     by less than ``RACE_GAIN_FACTOR`` x the largest polish gain seen (in BIC, as the race
-    allows for local gains) plus twice the difference's Monte Carlo error, it is polished too
-    (``POLISH_RIVALS`` at most). Measured on the 256 x 256 soap benchmark truth
+    allows for local gains) plus twice the difference's Monte Carlo error, it is polished too.
+    Measured on the 256 x 256 soap benchmark truth
     (``hg:0.5``): the winner's polish alone handed the win to ``hg+iso`` (0.94 hg:0.528 + 0.06 iso)
     over an unpolished ``hg`` whose local optimum was 1,400 in log L below the truth's.
 
-    A rival nested in a polished family or nesting it (:meth:`Family.nests`: ``hg`` in
-    ``hg+iso``) is not polished. Nested in it: the larger family's maximum likelihood is at least
-    its own, so polished it could lead only by its smaller BIC penalty (log n per parameter, 11
-    for 256 x 256 pixels), far inside the verification's noise. Nesting it: polished, its extra
-    component would fit the render noise and win by it (measured on that truth after the
-    direction MIS, ``renderer.slab_tracer``: ``hg+vmf`` polished, 0.96 ``hg:0.519`` + 0.04 of a
-    backward vMF, beat the polished ``hg`` by 33 in log L with standard errors of 120; 124 s
-    for all families), while a second lobe the data need beats the single lobe unpolished, by
-    far more than a polish gains. Either way it stays ranked, and is reported as
-    indistinguishable when it is.
+    Only a rival whose forward lobe is of another kind than every polished family's (HG or vMF:
+    the shape-class question: teardrop or apple, Sec. 3.2 and Fig. 3) is polished; so one rival at most. Families of one kind
+    differ by a second component (an isotropic or backward share), and their ranking at the
+    polish's precision is the render noise's: polished, the one with an extra component fits that
+    noise and wins by it (measured on that truth after the direction MIS, ``renderer.slab_tracer``:
+    ``hg+vmf``, 0.96 ``hg:0.519`` + 0.04 of a backward vMF, polished beat the polished ``hg`` by 33
+    in log L with standard errors of 120; ``hg+iso`` and ``hg+vmf`` both polished as rivals of
+    ``hg``, all families took 271 s), while a second component the data need beats the single lobe
+    unpolished, by far more than a polish gains. A same-kind rival stays ranked at its local optimum
+    and is reported as indistinguishable when it is; its C-bar and D_C are the winner's kind's.
 
     Families polished before (``status["polish_gain"]``, the log-likelihood their polish gained,
     0 when their renders were quiet enough) are not polished again; their gains count. The winner
-    is always polished, nested or not (a refined ranking may put an unpolished one first).
+    is always polished, of a polished kind or not (a refined ranking may put an unpolished one first).
     """
     polished = {name for name, r in results.items() if "polish_gain" in r.status}
     gain = max([results[name].status["polish_gain"] for name in polished], default=0.0)
-    for _ in range(1 + POLISH_RIVALS):
+    for _ in range(len(entries)):
+        kinds = {families[name].has_vmf_forward_lobe for name in polished}
         contenders = [e for e in entries if e["family"] not in polished
                       and not e.get("status", {}).get("local", {}).get("skipped")
-                      and (e is entries[0] or not any(families[p].nests(families[e["family"]])
-                                                      or families[e["family"]].nests(families[p])
-                                                      for p in polished))]
+                      and (e is entries[0] or families[e["family"]].has_vmf_forward_lobe not in kinds)]
         if not contenders:
             break
         rival = contenders[0]

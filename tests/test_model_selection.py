@@ -169,14 +169,15 @@ def test_a_given_entry_point_stays_where_the_sidecar_put_it():
                      "entry_shift_px": [0.0, 0.0]}
 
 
-def test_a_rival_the_winners_polish_could_have_beaten_unfairly_is_polished_too(monkeypatch):
-    # stand-ins: vmf leads unpolished (-1000) and its polish gains 150; hg then trails it by
-    # 190 in log L (380 in BIC), under RACE_GAIN_FACTOR x the gain (600 in BIC: its own noisy
-    # optimum may cost it more), is polished, gains 300 and wins. vmf+iso (-1010) trails the
-    # polished hg by 270 (549 in BIC), within 2 x the gain, but nests vmf (polished): it is left
-    # as it is, and so is hg+hg (-1060), which nests hg; hg+vmf trails by 5,260, beyond any polish gain
-    table = {"vmf": (-1000.0, -850.0), "hg": (-1040.0, -740.0), "vmf+iso": (-1010.0, -700.0),
-             "hg+hg": (-1060.0, -600.0), "hg+vmf": (-6000.0, -5000.0)}
+def test_a_rival_of_the_other_forward_kind_the_winners_polish_could_have_beaten_is_polished_too(monkeypatch):
+    # stand-ins: vmf leads unpolished (-1000) and its polish gains 150; hg+vmf (an HG forward lobe)
+    # then trails it by 190 in log L (380 in BIC), under RACE_GAIN_FACTOR x the gain (600 in BIC:
+    # its own noisy optimum may cost it more), is polished, gains 300 and wins. vmf+iso (-1010)
+    # trails the polished hg+vmf by 270 (549 in BIC), within 2 x the gain, but its forward lobe is
+    # vMF's, polished already: it is left as it is, and so is hg+iso (-1060), of hg+vmf's kind
+    # though neither nests the other; hg+hg trails by 5,260, beyond any polish gain
+    table = {"vmf": (-1000.0, -850.0), "hg+vmf": (-1040.0, -740.0), "vmf+iso": (-1010.0, -700.0),
+             "hg+iso": (-1060.0, -600.0), "hg+hg": (-6000.0, -5000.0)}
     polished = []
 
     def fit_family(measurement, fam, settings=None, progress=None, polish=True):
@@ -195,11 +196,11 @@ def test_a_rival_the_winners_polish_could_have_beaten_unfairly_is_polished_too(m
                         progress=None, polish=True: replace(result, log_likelihood=table[fam.name][0]))
     monkeypatch.setattr(selection, "refine_verification", lambda measurement, fam, result, factor=4: result)
     report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), list(table))
-    assert polished == ["vmf", "hg"]
-    assert report.best["family"] == "hg"
+    assert polished == ["vmf", "hg+vmf"]
+    assert report.best["family"] == "hg+vmf"
     by_name = {e["family"]: e for e in report.families}
-    assert by_name["hg"]["status"]["polish_gain"] == pytest.approx(300.0)
-    assert "polish_gain" not in by_name["vmf+iso"]["status"]
+    assert by_name["hg+vmf"]["status"]["polish_gain"] == pytest.approx(300.0)
+    assert "polish_gain" not in by_name["vmf+iso"]["status"] and "polish_gain" not in by_name["hg+iso"]["status"]
 
 
 def test_a_rival_is_not_polished_when_the_winners_polish_gained_nothing(stand_in_fits):
@@ -210,8 +211,8 @@ def test_a_rival_is_not_polished_when_the_winners_polish_gained_nothing(stand_in
     assert report.best["family"] == "hg"
 
 
-def test_a_winner_the_refinement_puts_first_is_polished_even_when_it_nests_a_polished_one(monkeypatch):
-    # hg leads (-1000) and is polished (+100); hg+iso (-1010) nests it and is not polished as a
+def test_a_winner_the_refinement_puts_first_is_polished_even_when_its_kind_was_polished(monkeypatch):
+    # hg leads (-1000) and is polished (+100); hg+iso (-1010), of its kind, is not polished as a
     # rival; their verification errors (100 each) leave them too close to call, and the refined
     # verification puts hg+iso first (-800 against -950): the new winner is polished in turn
     table = {"hg": (-1000.0, -900.0, -950.0), "hg+iso": (-1010.0, -800.0, -800.0)}

@@ -56,15 +56,11 @@ def test_unit_box_coordinates_round_trip(name, rng):
 
 
 def test_a_single_lobe_is_nested_in_the_two_component_families_of_its_kind():
-    # the nesting model selection relies on (fitting.model_selection._polish_contenders): the
-    # larger family at w = 1 is the single lobe, pdf for pdf
+    # the nesting the BIC's penalty argument relies on (fitting.model_selection): the larger
+    # family at w = 1 is the single lobe, pdf for pdf
     cos = np.linspace(-1.0, 1.0, 41)
     for single, larger, values in [("hg", "hg+iso", [0.6, 1.0]), ("hg", "hg+hg", [0.6, -0.3, 1.0]),
                                    ("hg", "hg+vmf", [0.6, -5.0, 1.0]), ("vmf", "vmf+iso", [8.0, 1.0]),
                                    ("vmf", "vmf+hg", [8.0, -0.3, 1.0]), ("vmf", "vmf+vmf", [8.0, -5.0, 1.0])]:
-        assert family(larger).nests(family(single)) and not family(single).nests(family(larger))
         np.testing.assert_allclose(family(larger).phase(values).pdf(cos), family(single).phase([values[0]]).pdf(cos),
                                    rtol=1e-12)
-    for a, b in [("hg+iso", "vmf"), ("vmf+hg", "hg"), ("hg+hg", "hg+iso"), ("hg", "hg"), ("hg", "vmf")]:
-        assert not family(a).nests(family(b)), (a, b)
-    assert not family("hg+iso", fit_medium=True).nests(family("hg"))

@@ -118,17 +118,6 @@ class Family:
     def has_vmf_forward_lobe(self) -> bool:
         return self._forward == "vmf"
 
-    def nests(self, other: "Family") -> bool:
-        """Whether ``other``'s phase functions are this family's at a weight of 1 (its closure).
-
-        A single lobe is nested in every two-component family whose forward lobe is of its kind
-        (``hg`` in ``hg+iso``, ``hg+hg``, ``hg+vmf``; ``vmf`` likewise): the larger family's
-        maximum likelihood is at least the lobe's. Partial overlaps (``hg+iso`` with ``w >= 0.5``
-        is ``hg+hg`` at ``g_b = 0``) are not nestings.
-        """
-        return (self._second is not None and other._second is None and other._forward == self._forward
-                and other.fit_medium == self.fit_medium)
-
     def with_medium(self, fit_medium: bool = True) -> "Family":
         params = tuple(p for p in self.parameters if p not in _MEDIUM)
         if fit_medium:
