@@ -16,7 +16,8 @@ has a Monte Carlo error too (``delta_bic_stderr``: twice the two families'
 ``log_likelihood_stderr`` in quadrature; their verification renders share a
 seed, but their errors were measured to be uncorrelated); a family is
 indistinguishable from the winner while its difference is under 10 plus
-twice that error. Only the winner is polished (``fitting.optimise``, stage 3)
+twice that error. The winner is the BIC leader or, among the families of its forward-lobe kind
+the data cannot tell from it, the one with the fewest parameters (:func:`_chosen`). Only the winner is polished (``fitting.optimise``, stage 3)
 when its renders were too noisy for the data, and the rivals its polish could
 have beaten unfairly (:func:`_polish_contenders`). Families still too close
 to call after that are verified again with 4x the photons, with the winner
@@ -78,7 +79,8 @@ class FitReport:
     Attributes
     ----------
     best : dict
-        The winner: ``family``, ``phase``, ``mean_cosine``, ``D_C``, ``C2``,
+        The winner (the BIC leader, or the simplest family of its forward-lobe kind that the data
+        cannot tell from it: :func:`_chosen`): ``family``, ``phase``, ``mean_cosine``, ``D_C``, ``C2``,
         ``parameters`` and ``estimate`` ("optimum": the optimiser's; a posterior,
         when sampled, makes them its median and keeps the optimum under ``optimum``);
         ``entry_px`` (photo pixels), ``entry_source`` ("fit" when the fit moved a measured
@@ -88,7 +90,8 @@ class FitReport:
         ``evidence`` (-BIC/2), ``delta_bic`` to the winner and its Monte Carlo
         standard error ``delta_bic_stderr``.
     indistinguishable : list of str
-        Families within ``DISTINGUISHABLE_BIC`` plus twice ``delta_bic_stderr`` of the winner.
+        Families within ``DISTINGUISHABLE_BIC`` plus twice ``delta_bic_stderr`` of the BIC leader,
+        and the leader itself when it is not the winner.
     shape_class : str or None
         The contours' class, when given.
     predicted_shape_class : str
@@ -170,14 +173,15 @@ def fit_families(measurement: Measurement, names: list[str] | None = None, fit_m
         entries = _ranked(results, families, n_pixels)
         # a new winner is polished too (the polished ones are not polished again)
         entries = _polish_contenders(measurement, families, results, entries, settings, n_pixels, progress)
-    winner = entries[0]
+    winner = _chosen(entries, families)
     predicted = "apple" if winner["has_vmf_forward_lobe"] else "teardrop"
     agrees = None if shape_class in (None, "unknown") else (shape_class == predicted)
     return FitReport(
         best={**{k: winner[k] for k in ("family", "phase", "mean_cosine", "D_C", "C2", "parameters")},
               "estimate": "optimum", **fitted_entry(measurement, winner)},
         families=entries,
-        indistinguishable=_too_close(entries),
+        indistinguishable=[e["family"] for e in entries if e is not winner
+                           and (e is entries[0] or e["family"] in _too_close(entries))],
         shape_class=shape_class, predicted_shape_class=predicted, shape_agrees=agrees,
         timings={"total_seconds": time.perf_counter() - started,
                  **{e["family"]: e["seconds"] for e in entries}},
@@ -214,14 +218,15 @@ def _polish_contenders(measurement, families, results, entries, settings, n_pixe
     polished = {name for name, r in results.items() if "polish_gain" in r.status}
     gain = max([results[name].status["polish_gain"] for name in polished], default=0.0)
     for _ in range(len(entries)):
+        winner = _chosen(entries, families)
         kinds = {families[name].has_vmf_forward_lobe for name in polished}
         contenders = [e for e in entries if e["family"] not in polished
                       and not e.get("status", {}).get("local", {}).get("skipped")
-                      and (e is entries[0] or families[e["family"]].has_vmf_forward_lobe not in kinds)]
+                      and (e is winner or families[e["family"]].has_vmf_forward_lobe not in kinds)]
         if not contenders:
             break
-        rival = contenders[0]
-        if rival is not entries[0] and (gain <= 0.0 or rival["delta_bic"] > (
+        rival = winner if winner in contenders else contenders[0]
+        if rival is not winner and (gain <= 0.0 or rival["bic"] - winner["bic"] > (
                 RACE_GAIN_FACTOR * 2.0 * gain + 2.0 * rival["delta_bic_stderr"])):
             break  # no polish gain: nothing unfair to make up for (a close call is refined instead)
         name = rival["family"]
@@ -237,6 +242,29 @@ def _polish_contenders(measurement, families, results, entries, settings, n_pixe
         gain = max(gain, fit.log_likelihood - before)
         entries = _ranked(results, families, n_pixels)
     return entries
+
+
+def _chosen(entries: list[dict], families: dict) -> dict:
+    """The winner: the BIC leader, or the simplest family of its forward kind the data cannot tell from it.
+
+    Among families the data cannot tell apart (:func:`_too_close`), the one with the fewest
+    parameters [Hastie2009]_ (sec. 7.10, the one-standard-error rule), within the leader's forward-lobe
+    kind (the shape class stays the leader's). A single lobe is a two-component family at weight 1
+    (``renderer.phase.families``), so a larger family's maximum likelihood is at least the lobe's:
+    ahead of it by less than the noise, it wins by how well its local search happened to
+    converge on noisy renders, not by what the data say. Measured on the 256 x 256 soap benchmark
+    truth (``hg:0.5``): unpolished, ``hg``, ``hg+iso`` and ``hg+vmf`` led in turn over runs with the
+    same data, each then polished as the winner (13-27 s each) and the others refined.
+
+    .. [Hastie2009] T. Hastie, R. Tibshirani and J. Friedman, *The Elements of Statistical
+       Learning*, 2nd ed., Springer, 2009.
+    """
+    leader = entries[0]
+    close = set(_too_close(entries))
+    kind = families[leader["family"]].has_vmf_forward_lobe
+    same = [e for e in entries if e is leader or (e["family"] in close
+                                                  and families[e["family"]].has_vmf_forward_lobe == kind)]
+    return min(same, key=lambda e: (families[e["family"]].dimension, e["bic"]))
 
 
 def fitted_entry(measurement: Measurement, entry: dict) -> dict:

@@ -234,3 +234,31 @@ def test_a_winner_the_refinement_puts_first_is_polished_even_when_its_kind_was_p
     report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), list(table))
     assert polished == ["hg", "hg+iso"]
     assert report.best["family"] == "hg+iso"
+
+
+@pytest.mark.parametrize("lead, winner", [(200.0, "hg"), (2000.0, "hg+iso")])
+def test_the_simplest_family_of_the_leaders_kind_wins_when_the_data_cannot_tell_them_apart(monkeypatch, lead,
+                                                                                          winner):
+    # stand-ins: hg+iso leads hg by `lead` in log L, the verification errors 300 each (2 se of the
+    # BIC difference: 1,697). Ahead by 200 (400 - 11 in BIC) it is within the noise: hg, nested in
+    # it, wins, is the one polished, and hg+iso is reported as indistinguishable. Ahead by 2,000 it
+    # wins. vmf (the other kind) trails both by far and is never polished.
+    table = {"hg": -10_000.0, "hg+iso": -10_000.0 + lead, "vmf": -50_000.0}
+    polished = []
+
+    def fit_family(measurement, fam, settings=None, progress=None, polish=True):
+        return _fake_result(fam.name, table[fam.name], 300.0)
+
+    def polish_fit(measurement, fam, result, settings=None, progress=None):
+        polished.append(fam.name)
+        return replace(result, log_likelihood=result.log_likelihood + 10.0)
+
+    monkeypatch.setattr(selection, "fit_family", fit_family)
+    monkeypatch.setattr(selection, "polish_fit", polish_fit)
+    monkeypatch.setattr(selection, "refine_verification", lambda measurement, fam, result, factor=4: result)
+    report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), list(table))
+    assert polished == [winner]
+    assert report.best["family"] == winner
+    assert report.families[0]["family"] == "hg+iso"  # the BIC order is kept
+    assert report.indistinguishable == (["hg+iso"] if winner == "hg" else [])
+    assert report.predicted_shape_class == "teardrop"
