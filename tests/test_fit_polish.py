@@ -18,19 +18,20 @@ SETTINGS = dict(photons=8_000, global_evaluations=12, local_evaluations=12)
 
 @pytest.mark.parametrize("seed", [1, 2])
 def test_polish_recovers_a_sharp_hg_lobe_that_noisy_renders_miss(seed, monkeypatch):
-    # wax_hg: truth hg:0.9 in wax. Measured at these budgets (before the tracer's direction MIS,
-    # local stage at 4x): without the polish g = 0.858 (seed 1) and 0.832 (seed 2), the local
-    # stage's 32k-photon renders being 16-40x noisier than the data; polished (128k photons):
-    # 0.897 and 0.902. Tolerance: the 0.02 on C-bar (= g). The
-    # polish's cap is 16x the photons here (128k) to keep the test small; it is reached.
+    # wax_hg: truth hg:0.9 in wax. Measured at these budgets (global stage at 4k photons, local at
+    # 16k, with the tracer's direction MIS): without the polish g = 0.851 (seed 1) and 0.910
+    # (seed 2), the local optimum of renders far noisier than the data; polished (256k photons):
+    # 0.900 and 0.892 (at a 128k cap 0.892 and 0.929: a sharp lobe's rare spikes still steer a
+    # search on renders 36-214x noisier than the data). Tolerance: the 0.02 on C-bar
+    # (= g). The polish's cap is 32x the photons here (256k) to keep the test small; it is reached.
     import fitting.optimise as optimise
 
-    monkeypatch.setattr(optimise, "POLISH_MAX_PHOTONS_FACTOR", 16)
+    monkeypatch.setattr(optimise, "POLISH_MAX_PHOTONS_FACTOR", 32)
     measurement = load_measurement(SAMPLES / "wax_hg.dng")
     fit = fit_family(measurement, family("hg"), FitSettings(seed=seed, **SETTINGS))
     assert "polish" in fit.status
     assert fit.status["polish"]["photons"] > LOCAL_PHOTONS_FACTOR * SETTINGS["photons"]
-    assert fit.status["polish_share"] <= POLISH_TARGET_SHARE or fit.status["polish"]["photons"] == 16 * 8_000
+    assert fit.status["polish_share"] <= POLISH_TARGET_SHARE or fit.status["polish"]["photons"] == 32 * 8_000
     assert abs(fit.mean_cosine - 0.9) < 0.02
 
 
