@@ -170,8 +170,8 @@ def write(results: dict) -> None:
              f"{os.cpu_count()} cores; truths rendered with "
              + "; ".join(f"{section}: {_photons_text(n)}" for section, n in results["truth_photons"].items())
              + " photons (128 x 128 px of 0.2 mm unless stated). The machine is shared: the load average is recorded per row; quote medians."
-             + (f" Rerun at this commit: {', '.join(results['sections_rerun'])}; the other sections are from "
-                f"commit `{results['other_sections_from']}`." if results.get("sections_rerun") else ""), "",
+             + (" Measured at commits: " + ", ".join(f"{section} `{c}`" for section, c in results["section_commits"].items())
+                + "." if len(set(results.get("section_commits", {}).values())) > 1 else ""), "",
              "## Own family, budgets doubling", "",
              "| truth | medium | photons | evaluations | seconds (median) | abs err C-bar (median) | "
              "abs err D_C (median) | load |", "|---|---|---:|---:|---:|---:|---:|---:|"]
@@ -256,18 +256,19 @@ def main(argv=None) -> int:
     results["all_families"] = previous.get("all_families")
     results["coverage"] = previous.get("coverage", [])
     done = []
+    # the commit each section was measured at (fit.json before per-section commits: the last run's
+    # sections_rerun at its commit, the others at its other_sections_from)
+    rerun = set(previous.get("sections_rerun", ["time", "families", "coverage"]))
+    results["section_commits"] = previous.get("section_commits", {
+        k: previous.get("commit", "?") if k in rerun else previous.get("other_sections_from", "?")
+        for k in ("time", "families", "coverage")})
 
     def checkpoint(section: str) -> None:
         """Write what is measured so far (a stopped run keeps its finished sections)."""
         done.append(section)
         results["truth_photons"] = {k: (dict(TRUTH_PHOTONS) if k in done else before.get(k, 8_000_000))
                                     for k in ("time", "families", "coverage")}
-        if set(done) != {"time", "families", "coverage"}:
-            results["sections_rerun"] = sorted(done)
-            results["other_sections_from"] = previous.get("commit", "?")
-        else:
-            results.pop("sections_rerun", None)
-            results.pop("other_sections_from", None)
+        results["section_commits"][section] = commit
         write(results)
         print(f"{section} done: wrote {RESULTS / 'fit.md'}", file=sys.stderr, flush=True)
 
