@@ -20,7 +20,8 @@ twice that error. The winner is the BIC leader or, among the families of its for
 the data cannot tell from it, the one with the fewest parameters (:func:`_chosen`). Only the winner is polished (``fitting.optimise``, stage 3)
 when its renders were too noisy for the data, and the rivals its polish could
 have beaten unfairly (:func:`_polish_contenders`). Families still too close
-to call after that are verified again with 4x the photons, with the winner
+to call after that, where refining could change the winner (:func:`_undecided`), are verified
+again with 4x the photons, with the winner
 (``REFINE_ROUNDS`` times at most; a new winner is polished in turn), so the
 verification's photons go where the ranking needs them: a clear winner costs
 one 16x render per family. (Refined before the polish, the pre-polish ranking's
@@ -162,10 +163,10 @@ def fit_families(measurement: Measurement, names: list[str] | None = None, fit_m
     entries = _ranked(results, families, n_pixels)
     entries = _polish_contenders(measurement, families, results, entries, settings, n_pixels, progress)
     for _ in range(REFINE_ROUNDS):
-        close = _too_close(entries)
+        close = _undecided(entries, families)
         if not close:
             break
-        for name in [entries[0]["family"], *close]:
+        for name in dict.fromkeys([entries[0]["family"], _chosen(entries, families)["family"], *close]):
             if progress is not None:
                 progress({"family": name, "stage": "verification", "nfev": results[name].nfev,
                           "best_log_likelihood": results[name].log_likelihood})
@@ -265,6 +266,29 @@ def _chosen(entries: list[dict], families: dict) -> dict:
     same = [e for e in entries if e is leader or (e["family"] in close
                                                   and families[e["family"]].has_vmf_forward_lobe == kind)]
     return min(same, key=lambda e: (families[e["family"]].dimension, e["bic"]))
+
+
+def _undecided(entries: list[dict], families: dict) -> list[str]:
+    """The close calls (:func:`_too_close`) whose refinement could change the winner (:func:`_chosen`).
+
+    A family of the winner's forward kind with more parameters that trails it can, refined, only
+    be told apart from it as the worse (or, rarely, jump ahead of it by twice the error); it is
+    reported as indistinguishable unrefined, the conservative answer, and its 64x render (3.6 s on
+    the 256 x 256 soap benchmark truth, where ``hg+vmf`` trailed the polished ``hg`` within the
+    noise) is saved. Close families of the other kind, with fewer or as many parameters, or ahead
+    of the winner (the leader when the winner is a simpler family) are refined.
+    """
+    winner = _chosen(entries, families)
+    kind, dimension = families[winner["family"]].has_vmf_forward_lobe, families[winner["family"]].dimension
+    undecided = []
+    for e in entries:
+        if e is winner or not (e is entries[0] or e["family"] in _too_close(entries)):
+            continue
+        fam = families[e["family"]]
+        if fam.has_vmf_forward_lobe == kind and fam.dimension > dimension and e["bic"] >= winner["bic"]:
+            continue
+        undecided.append(e["family"])
+    return undecided
 
 
 def fitted_entry(measurement: Measurement, entry: dict) -> dict:

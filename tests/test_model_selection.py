@@ -212,10 +212,10 @@ def test_a_rival_is_not_polished_when_the_winners_polish_gained_nothing(stand_in
 
 
 def test_a_winner_the_refinement_puts_first_is_polished_even_when_its_kind_was_polished(monkeypatch):
-    # hg leads (-1000) and is polished (+100); hg+iso (-1010), of its kind, is not polished as a
-    # rival; their verification errors (100 each) leave them too close to call, and the refined
-    # verification puts hg+iso first (-800 against -950): the new winner is polished in turn
-    table = {"hg": (-1000.0, -900.0, -950.0), "hg+iso": (-1010.0, -800.0, -800.0)}
+    # hg+hg leads (-1000) and is polished (+100); hg+vmf (-1010), of its kind and size, is not
+    # polished as a rival; their verification errors (100 each) leave them too close to call, and
+    # the refined verification puts hg+vmf first (-800 against -950): the new winner is polished in turn
+    table = {"hg+hg": (-1000.0, -900.0, -950.0), "hg+vmf": (-1010.0, -800.0, -800.0)}
     polished = []
 
     def fit_family(measurement, fam, settings=None, progress=None, polish=True):
@@ -223,7 +223,7 @@ def test_a_winner_the_refinement_puts_first_is_polished_even_when_its_kind_was_p
 
     def polish_fit(measurement, fam, result, settings=None, progress=None):
         polished.append(fam.name)
-        return replace(result, log_likelihood=table[fam.name][1] if fam.name == "hg" else result.log_likelihood + 5.0)
+        return replace(result, log_likelihood=table[fam.name][1] if fam.name == "hg+hg" else result.log_likelihood + 5.0)
 
     def refine_verification(measurement, fam, result, factor=4):
         return replace(result, log_likelihood=table[fam.name][2], log_likelihood_stderr=1.0)
@@ -232,8 +232,8 @@ def test_a_winner_the_refinement_puts_first_is_polished_even_when_its_kind_was_p
     monkeypatch.setattr(selection, "polish_fit", polish_fit)
     monkeypatch.setattr(selection, "refine_verification", refine_verification)
     report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), list(table))
-    assert polished == ["hg", "hg+iso"]
-    assert report.best["family"] == "hg+iso"
+    assert polished == ["hg+hg", "hg+vmf"]
+    assert report.best["family"] == "hg+vmf"
 
 
 @pytest.mark.parametrize("lead, winner", [(200.0, "hg"), (2000.0, "hg+iso")])
@@ -262,3 +262,23 @@ def test_the_simplest_family_of_the_leaders_kind_wins_when_the_data_cannot_tell_
     assert report.families[0]["family"] == "hg+iso"  # the BIC order is kept
     assert report.indistinguishable == (["hg+iso"] if winner == "hg" else [])
     assert report.predicted_shape_class == "teardrop"
+
+
+def test_a_larger_family_of_the_winners_kind_trailing_within_the_noise_is_not_refined(stand_in_fits, monkeypatch):
+    # hg leads; hg+iso (of its kind, one parameter more) trails by 20 in BIC with an error of 28:
+    # refined it could only turn out worse (or jump ahead by twice the error), so it is reported as
+    # indistinguishable unrefined; vmf, of the other kind and as close, is refined with the winner
+    import fitting.model_selection as ms
+
+    table = {"hg": -1000.0, "hg+iso": -1004.5, "vmf": -1010.0}
+    refined = []
+    monkeypatch.setattr(ms, "fit_family", lambda measurement, fam, settings=None, progress=None, polish=True:
+                        _fake_result(fam.name, table[fam.name], 5.0))
+    monkeypatch.setattr(ms, "refine_verification", lambda measurement, fam, result, factor=4:
+                        refined.append(fam.name) or result)
+    for names, expected in ((["hg", "hg+iso"], []), (["hg", "hg+iso", "vmf"], ["hg", "vmf"])):
+        refined.clear()
+        report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), names)
+        assert report.best["family"] == "hg"
+        assert sorted(refined) == expected
+        assert "hg+iso" in report.indistinguishable
