@@ -49,7 +49,8 @@ sys.path.insert(0, str(ROOT))
 from acquisition.load import load_measurement  # noqa: E402
 from acquisition.synthetic import write_synthetic_acquisition  # noqa: E402
 from fitting.model_selection import fit_families  # noqa: E402
-from fitting.optimise import FitSettings, fit_family  # noqa: E402
+from fitting.optimise import FitResult, FitSettings, fit_family  # noqa: E402
+from fitting.posterior import sample_posterior  # noqa: E402
 from renderer.phase import parse_phase  # noqa: E402
 from renderer.phase.families import family, family_of  # noqa: E402
 from renderer.slab_scene import Medium, SlabScene  # noqa: E402
@@ -114,16 +115,27 @@ def all_families(folder: Path, photons: int = 30_000, evaluations: int = 40) -> 
     report = fit_families(m, None, settings=FitSettings(photons=photons, global_evaluations=evaluations,
                                                         local_evaluations=evaluations))
     seconds = time.perf_counter() - started
+    load = _load()
+    # the winner's posterior on the same 256 x 256 acquisition (issue 5's goal: under 5 minutes)
+    winner = next(e for e in report.families if e["family"] == report.best["family"])
+    fit = FitResult(**{k: winner[k] for k in FitResult.__dataclass_fields__})
+    settings = FitSettings(photons=photons, global_evaluations=evaluations, local_evaluations=evaluations)
+    started = time.perf_counter()
+    post = sample_posterior(m, family(fit.family), fit, settings)
+    posterior = {"seconds": time.perf_counter() - started, "converged": post.converged, "load": _load(),
+                 "interval95": {k: post.interval95[k] for k in ("mean_cosine", "D_C")}}
+    t = parse_phase("hg:0.5")
+    posterior["covered"] = {k: bool(posterior["interval95"][k][0] <= v <= posterior["interval95"][k][1])
+                            for k, v in (("mean_cosine", t.mean_cosine), ("D_C", t.D_C))}
+    print(f"all families' winner's posterior: {posterior}", file=sys.stderr, flush=True)
     return {"seconds": seconds, "winner": report.best["family"], "phase": report.best["phase"],
             "indistinguishable": report.indistinguishable, "per_family_seconds": {
-                e["family"]: e["seconds"] for e in report.families}, "load": _load(),
-            "photons": photons, "evaluations": evaluations}
+                e["family"]: e["seconds"] for e in report.families}, "load": load,
+            "photons": photons, "evaluations": evaluations, "posterior": posterior}
 
 
 def coverage(folder: Path, cases: int, photons: int = FitSettings.photons,
              evaluations: int = FitSettings.global_evaluations) -> list[dict]:
-    from fitting.posterior import sample_posterior
-
     rows = []
     for n in range(cases):
         medium, spec = TRUTHS[n % len(TRUTHS)]
@@ -190,6 +202,13 @@ def write(results: dict) -> None:
                   f"(goal: under 60 s); winner `{a['phase']}` ({a['winner']}); indistinguishable (dBIC < 10 + 2 se): "
                   f"{', '.join(a['indistinguishable']) or 'none'}; load {a['load']:.1f}. Per family: "
                   + ", ".join(f"{k} {v:.0f} s" for k, v in a["per_family_seconds"].items()) + "."]
+        if a.get("posterior"):
+            p = a["posterior"]
+            lines += ["", f"The winner's posterior on the same acquisition: {p['seconds']:.0f} s (goal: under 300 s; "
+                      f"converged: {p['converged']}; load {p['load']:.1f}); 95 % intervals C-bar "
+                      f"[{p['interval95']['mean_cosine'][0]:.4f}, {p['interval95']['mean_cosine'][1]:.4f}] "
+                      f"(covers the truth: {p['covered']['mean_cosine']}), D_C [{p['interval95']['D_C'][0]:.4f}, "
+                      f"{p['interval95']['D_C'][1]:.4f}] ({p['covered']['D_C']})."]
     cov = results.get("coverage") or []
     if cov:
         c_ok = sum(r["mean_cosine_covered"] for r in cov)
