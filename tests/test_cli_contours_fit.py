@@ -124,4 +124,3 @@ def test_fit_report_is_one_self_contained_html_file(tmp_path):
         assert name in sections
     assert text.count('src="data:image/png;base64,') >= 7
     assert not re.search(r'(src|href)="(https?:)?//', text)  # opens without a network
-
