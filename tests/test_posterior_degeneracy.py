@@ -52,3 +52,30 @@ def test_a_ridge_of_equal_appearance_gives_a_wide_posterior_along_it(monkeypatch
     samples = np.array([post.samples["g"], post.samples["w"]])
     assert np.all(np.abs(samples[0] * samples[1] - 0.5) < 0.01)  # on the ridge
     assert any("enlarged" in note for note in post.notes)
+
+
+def test_a_parameter_the_glow_does_not_constrain_has_a_posterior_as_wide_as_its_prior(monkeypatch):
+    # the degeneracy along an axis: hg+hg's backward g_b, with a backward weight too small to show,
+    # leaves the stand-in likelihood flat (it depends on g and w only). Its axis curvature is
+    # zero, so the design box spans g_b's range about the optimum (fitting.posterior, step 1),
+    # and the 95 % interval is wide: measured [-0.60, 0.00] of [-0.95, 0] (a uniform prior's
+    # central 95 % would be 0.90 wide; step 4's centring on the realisations' mean optimum, which
+    # is arbitrary along a flat axis, moved the chain by +0.33 towards the bound 0, where the
+    # clipped samples pile up: a distortion, not false precision), while g stays at its width
+    # (2 x 1.96 x 0.003 = 0.012, with the forward-model error)
+    fam = family("hg+hg")
+
+    def score(self, values, photons, seed, weighted=True):
+        g, g_b, w = values
+        log_l = -0.5 * ((g - 0.5) / 0.003) ** 2 - 0.5 * ((w - 0.97) / 0.01) ** 2
+        self.renders += 1
+        return LikelihoodResult(log_likelihood=float(log_l), scale=1.0, chi2=float(-2 * log_l), n_pixels=1000,
+                                nuisance=(0.0,)), None
+
+    monkeypatch.setattr(optimise.ForwardModel, "score", score)
+    measurement = load_measurement(SAMPLES / "soap_hg.png")
+    fit = _result(fam, fam.to_unit([0.5, -0.4, 0.97]), True, {}, 0, 0.0)
+    post = sample_posterior(measurement, fam, fit, FitSettings(photons=1_000), max_steps=4_000)
+    lo, hi = post.interval95["g_b"]
+    assert hi - lo > 0.5 * 0.95, (post.interval95, post.notes)
+    assert post.interval95["g"][1] - post.interval95["g"][0] < 0.03
