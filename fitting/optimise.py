@@ -7,7 +7,7 @@ the unit box of the family's mapped parameters (``renderer.phase.families``), in
 three stages with a growing photon budget:
 
 1. **global**: NLopt ``GN_CRS2_LM`` (controlled random search with local
-   mutation) with ``global_evaluations`` renders of ``GLOBAL_PHOTONS_FACTOR`` (1/2) x ``photons``
+   mutation) with ``global_evaluations`` renders of ``GLOBAL_PHOTONS_FACTOR`` (1) x ``photons``
    photons;
 2. **local**: NLopt ``LN_BOBYQA`` from the global optimum, with
    ``LOCAL_PHOTONS_FACTOR`` (2) x the photons, relative tolerance ``xtol_rel`` on the unit coordinates and at
@@ -85,7 +85,7 @@ class FitSettings:
     Attributes
     ----------
     photons : int
-        The photon unit of a fit's renders: ``GLOBAL_PHOTONS_FACTOR`` = 1/2 x in the global stage,
+        The photon unit of a fit's renders: ``GLOBAL_PHOTONS_FACTOR`` = 1x in the global stage,
         ``LOCAL_PHOTONS_FACTOR`` = 2x in the local stage, ``VERIFY_PHOTONS_FACTOR`` = 16x in
         the verification (and ``fitting.posterior``'s design renders).
     global_evaluations, local_evaluations : int
@@ -172,12 +172,14 @@ class FitResult:
 #: photon has its own random stream (``renderer.slab_tracer``; ``tests/test_common_random_numbers.py``).
 FIT_TRACER_OVERRIDES = {"deposit_floor": 0.0}
 
-#: Photons of the global stage's renders, in multiples of ``FitSettings.photons``. 1/2 since the
-#: direction MIS: the global stage only has to find the basin the local stage converges in, and its
-#: renders at 15k photons are as quiet as its 30k were before the MIS. All families on the 256 x 256
-#: soap benchmark truth, one run each, alone: 61 s at 1x, 58 s at 1/2x (global stage 18 -> 11 s),
-#: the same winner (``hg``, g 0.4995).
-GLOBAL_PHOTONS_FACTOR = 0.5
+#: Photons of the global stage's renders, in multiples of ``FitSettings.photons``. 1: at 1/2 (the
+#: global stage only has to find the basin, and with the direction MIS its renders at 15k photons
+#: are as quiet as its 30k were before) all families on the 256 x 256 soap benchmark truth took
+#: 58 s instead of 61 s alone (global stage 18 -> 11 s), but the two-lobe wax_mix sample's D_C
+#: came out 0.038 off instead of 0.014 (one run each at the default budget; 0.015 in an earlier
+#: run at 1), and the time-against-error mixture rows at 16k-32k 0.11-0.17 (0.009-0.14 at 1):
+#: accuracy first.
+GLOBAL_PHOTONS_FACTOR = 1.0
 #: Photons of the local stage's renders, in multiples of ``FitSettings.photons``. 2 since the
 #: tracer's direction MIS (``TracerSettings.direction_mis``) halved a render's per-pixel variance
 #: at equal photons (0.43-0.69x on the samples' scene: ``benchmarks/results/slab_tracer.md``), so

@@ -73,7 +73,7 @@ def fit_photo(measurement, names: list[str], *, fit_medium: bool = False, photon
     fit_medium : bool
         Fit sigma_s and sigma_a as well as the phase function.
     photons, evaluations : int
-        The photon unit of the renders (global stage 1/2x, local 2x, verification 16x)
+        The photon unit of the renders (global stage 1x, local 2x, verification 16x)
         and renders per search stage (:class:`fitting.optimise.FitSettings`).
     seed : int
     posterior : bool

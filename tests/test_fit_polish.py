@@ -18,12 +18,11 @@ SETTINGS = dict(photons=8_000, global_evaluations=12, local_evaluations=12)
 
 @pytest.mark.parametrize("seed", [1, 2])
 def test_polish_recovers_a_sharp_hg_lobe_that_noisy_renders_miss(seed, monkeypatch):
-    # wax_hg: truth hg:0.9 in wax. Measured at these budgets (global stage at 4k photons, local at
-    # 16k, with the tracer's direction MIS): without the polish g = 0.851 (seed 1) and 0.910
+    # wax_hg: truth hg:0.9 in wax. Measured at these budgets (global stage at 8k photons, local at
+    # 16k, with the tracer's direction MIS): without the polish g = 0.851 (seed 1) and 0.844
     # (seed 2), the local optimum of renders far noisier than the data; polished (256k photons):
-    # 0.900 and 0.892 (at a 128k cap 0.892 and 0.929: a sharp lobe's rare spikes still steer a
-    # search on renders 36-214x noisier than the data). Tolerance: the 0.02 on C-bar
-    # (= g). The polish's cap is 32x the photons here (256k) to keep the test small; it is reached.
+    # 0.898 and 0.916. Tolerance: the 0.02 on C-bar (= g). The polish's cap is 32x the
+    # photons here (256k) to keep the test small; it is reached.
     import fitting.optimise as optimise
 
     monkeypatch.setattr(optimise, "POLISH_MAX_PHOTONS_FACTOR", 32)
