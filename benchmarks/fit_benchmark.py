@@ -111,15 +111,14 @@ def time_against_error(folder: Path, repeats: int, budgets) -> list[dict]:
 def all_families(folder: Path, photons: int = 30_000, evaluations: int = 40) -> dict:
     path, _ = _truth(folder, "soap", "hg:0.5", shape=(256, 256), pitch=0.1, seed=11)
     m = load_measurement(path)
+    settings = FitSettings(photons=photons, global_evaluations=evaluations, local_evaluations=evaluations)
     started = time.perf_counter()
-    report = fit_families(m, None, settings=FitSettings(photons=photons, global_evaluations=evaluations,
-                                                        local_evaluations=evaluations))
+    report = fit_families(m, None, settings=settings)
     seconds = time.perf_counter() - started
     load = _load()
     # the winner's posterior on the same 256 x 256 acquisition (issue 5's goal: under 5 minutes)
     winner = next(e for e in report.families if e["family"] == report.best["family"])
     fit = FitResult(**{k: winner[k] for k in FitResult.__dataclass_fields__})
-    settings = FitSettings(photons=photons, global_evaluations=evaluations, local_evaluations=evaluations)
     started = time.perf_counter()
     post = sample_posterior(m, family(fit.family), fit, settings)
     posterior = {"seconds": time.perf_counter() - started, "converged": post.converged, "load": _load(),

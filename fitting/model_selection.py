@@ -181,8 +181,7 @@ def fit_families(measurement: Measurement, names: list[str] | None = None, fit_m
         best={**{k: winner[k] for k in ("family", "phase", "mean_cosine", "D_C", "C2", "parameters")},
               "estimate": "optimum", **fitted_entry(measurement, winner)},
         families=entries,
-        indistinguishable=[e["family"] for e in entries if e is not winner
-                           and (e is entries[0] or e["family"] in _too_close(entries))],
+        indistinguishable=[e["family"] for e in _indistinguishable(entries, winner)],
         shape_class=shape_class, predicted_shape_class=predicted, shape_agrees=agrees,
         timings={"total_seconds": time.perf_counter() - started,
                  **{e["family"]: e["seconds"] for e in entries}},
@@ -281,14 +280,18 @@ def _undecided(entries: list[dict], families: dict) -> list[str]:
     winner = _chosen(entries, families)
     kind, dimension = families[winner["family"]].has_vmf_forward_lobe, families[winner["family"]].dimension
     undecided = []
-    for e in entries:
-        if e is winner or not (e is entries[0] or e["family"] in _too_close(entries)):
-            continue
+    for e in _indistinguishable(entries, winner):
         fam = families[e["family"]]
         if fam.has_vmf_forward_lobe == kind and fam.dimension > dimension and e["bic"] >= winner["bic"]:
             continue
         undecided.append(e["family"])
     return undecided
+
+
+def _indistinguishable(entries: list[dict], winner: dict) -> list[dict]:
+    """The entries the data cannot tell from the winner: the BIC leader's close calls and the leader."""
+    close = set(_too_close(entries))
+    return [e for e in entries if e is not winner and (e is entries[0] or e["family"] in close)]
 
 
 def fitted_entry(measurement: Measurement, entry: dict) -> dict:

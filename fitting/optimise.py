@@ -7,8 +7,7 @@ the unit box of the family's mapped parameters (``renderer.phase.families``), in
 three stages with a growing photon budget:
 
 1. **global**: NLopt ``GN_CRS2_LM`` (controlled random search with local
-   mutation) with ``global_evaluations`` renders of ``GLOBAL_PHOTONS_FACTOR`` (1) x ``photons``
-   photons;
+   mutation) with ``global_evaluations`` renders of ``photons`` photons;
 2. **local**: NLopt ``LN_BOBYQA`` from the global optimum, with
    ``LOCAL_PHOTONS_FACTOR`` (2) x the photons, relative tolerance ``xtol_rel`` on the unit coordinates and at
    most ``local_evaluations`` renders;
@@ -85,9 +84,8 @@ class FitSettings:
     Attributes
     ----------
     photons : int
-        The photon unit of a fit's renders: ``GLOBAL_PHOTONS_FACTOR`` = 1x in the global stage,
-        ``LOCAL_PHOTONS_FACTOR`` = 2x in the local stage, ``VERIFY_PHOTONS_FACTOR`` = 16x in
-        the verification (and ``fitting.posterior``'s design renders).
+        Photons per render in the global stage (``LOCAL_PHOTONS_FACTOR`` = 2x in the local
+        stage, ``VERIFY_PHOTONS_FACTOR`` = 16x in the verification).
     global_evaluations, local_evaluations : int
         Render budgets of the two search stages.
     xtol_rel : float
@@ -172,19 +170,15 @@ class FitResult:
 #: photon has its own random stream (``renderer.slab_tracer``; ``tests/test_common_random_numbers.py``).
 FIT_TRACER_OVERRIDES = {"deposit_floor": 0.0}
 
-#: Photons of the global stage's renders, in multiples of ``FitSettings.photons``. 1: at 1/2 (the
-#: global stage only has to find the basin, and with the direction MIS its renders at 15k photons
-#: are as quiet as its 30k were before) all families on the 256 x 256 soap benchmark truth took
-#: 58 s instead of 61 s alone (global stage 18 -> 11 s), but the two-lobe wax_mix sample's D_C
-#: came out 0.038 off instead of 0.014 (one run each at the default budget; 0.015 in an earlier
-#: run at 1), and the time-against-error mixture rows at 16k-32k 0.11-0.17 (0.009-0.14 at 1):
-#: accuracy first.
-GLOBAL_PHOTONS_FACTOR = 1.0
 #: Photons of the local stage's renders, in multiples of ``FitSettings.photons``. 2 since the
 #: tracer's direction MIS (``TracerSettings.direction_mis``) halved a render's per-pixel variance
 #: at equal photons (0.43-0.69x on the samples' scene: ``benchmarks/results/slab_tracer.md``), so
 #: the local stage's renders are as quiet as its 4x were before; all families on the 256 x 256
-#: soap benchmark truth: 121-140 s with 4x (two rivals polished), 74 s with 2x.
+#: soap benchmark truth: 121-140 s with 4x (two rivals polished), 74 s with 2x. The global stage
+#: stays at 1x: at 1/2 (it only has to find the basin) all families took 58 s instead of 61 s
+#: alone, but the two-lobe wax_mix sample's D_C came out 0.038 off instead of 0.014 (one run each
+#: at the default budget; 0.015 in an earlier run at 1x), and the time-against-error mixture rows
+#: at 16k-32k 0.11-0.17 (0.009-0.14 at 1x): accuracy first.
 LOCAL_PHOTONS_FACTOR = 2
 #: Polish (module docstring) when the render's variance at the local optimum exceeds this multiple
 #: of the data's (median over the glow, :meth:`ForwardModel.render_noise_share`); the polish's
@@ -362,11 +356,6 @@ def _result(family: Family, unit, success: bool, status: dict, nfev: int, second
                      success=success, status=status, seconds=seconds)
 
 
-def global_photons(settings: FitSettings) -> int:
-    """Photons per render of the global stage: ``GLOBAL_PHOTONS_FACTOR`` x ``settings.photons``."""
-    return max(1, int(round(GLOBAL_PHOTONS_FACTOR * settings.photons)))
-
-
 def global_fit(measurement: Measurement, family: Family, settings: FitSettings | None = None,
                progress: Callable[[dict], None] | None = None, verify: bool = True) -> FitResult:
     """Stage 1 alone: the global search (module docstring).
@@ -385,8 +374,8 @@ def global_fit(measurement: Measurement, family: Family, settings: FitSettings |
     glob.set_maxeval(int(settings.global_evaluations))
     glob.set_population(max(10 * (dim + 1) // 2, dim + 2))
     glob.set_local_optimizer(nlopt.opt(nlopt.LN_BOBYQA, dim))
-    x, code = _search(model, glob, np.full(dim, 0.5), global_photons(settings), settings.seed, "global",
-                      status, progress)
+    x, code = _search(model, glob, np.full(dim, 0.5), settings.photons, settings.seed, "global", status,
+                      progress)
     result = _result(family, x, code > 0, status, model.renders, time.perf_counter() - started)
     if verify:
         result = verify_fit(model, result, GLOBAL_VERIFY_PHOTONS_FACTOR * settings.photons,

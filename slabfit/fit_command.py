@@ -22,7 +22,7 @@ def add_parser(sub) -> None:
                         help=f"auto (all) or a comma list of: {', '.join(FAMILIES)}")
     parser.add_argument("--fit-medium", action="store_true", help="fit sigma_s and sigma_a too")
     parser.add_argument("--photons", type=int, default=30_000,
-                        help="the photon unit of the renders (global stage 1x, local 2x, verification 16x)")
+                        help="photons per render in the global stage (2x local, 16x verification)")
     parser.add_argument("--evaluations", type=int, default=40, help="renders per search stage")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--posterior", action="store_true",

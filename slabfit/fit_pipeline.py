@@ -73,7 +73,7 @@ def fit_photo(measurement, names: list[str], *, fit_medium: bool = False, photon
     fit_medium : bool
         Fit sigma_s and sigma_a as well as the phase function.
     photons, evaluations : int
-        The photon unit of the renders (global stage 1x, local 2x, verification 16x)
+        Photons per render in the global stage (2x local, 16x verification)
         and renders per search stage (:class:`fitting.optimise.FitSettings`).
     seed : int
     posterior : bool
