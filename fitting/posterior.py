@@ -20,13 +20,24 @@ family's log-likelihood around the optimum):
    after a short BOBYQA run from the fit's optimum, the others from random
    points about the first (``REALISATION_START_SPREAD``: a common start
    would shrink the scatter);
-1. **design**: around the best fit (unit-box coordinates of
-   ``fitting.optimise``), the log-likelihood is rendered at the optimum,
-   at +-delta along every axis, and at ``8 d + 4`` Latin-hypercube points of
-   the box optimum +- scale; the scale per axis is set from the axis
-   curvature so the box reaches ~``BOX_LOG_L_DROP`` below the maximum (wide
-   enough to hold the 95 % region many times over), and at least 3x the
-   scatter of the realisations' optima, within [0.002, 0.5].
+1. **coordinates and design**: at the optimum (unit-box coordinates of
+   ``fitting.optimise``) the log-likelihood's Hessian is measured by finite
+   differences (``CURVATURE_STEP``; ``2 d + d (d - 1) / 2`` renders). The
+   sampler's coordinates are the unit box's or the *appearance coordinates*
+   (C-bar in place of the forward lobe's coordinate,
+   ``Family.appearance_from_unit``), whichever the Hessian, carried over by
+   the map's Jacobian, is closer to axis-aligned in (``_misalignment``: the
+   summed log variance inflation of the axes, with the prior's precision over
+   a unit range). A degenerate family's ridge of one appearance (Fig. 1a:
+   w g = const for hg+iso) is a curve across the unit box's axes but the w
+   axis of the appearance coordinates; a parameter the glow ignores (a faint
+   backward lobe's g_b) is an axis of the unit box. In those coordinates the
+   log-likelihood is rendered at ``8 d + 4`` Latin-hypercube points of the
+   box optimum +- scale; the scale per axis is set from the Hessian's
+   diagonal so the box reaches ~``BOX_LOG_L_DROP`` below the maximum (wide
+   enough to hold the 95 % region many times over; a flat axis spans its
+   range), and at least 3x the scatter of the realisations' optima, within
+   [0.002, 0.5].
    Every design render uses the same photons (``DESIGN_PHOTONS_FACTOR`` x
    the fit's) and seed (common random numbers), so the sampled surface is smooth.
    The residuals of the render at the optimum are summed over 2x2 and 4x4
@@ -39,7 +50,8 @@ family's log-likelihood around the optimum):
    (``scipy.interpolate.RBFInterpolator``, light smoothing) through the
    design values; outside the design box the log-posterior is -inf, and if
    more than 2 % of the samples sit against the box wall the box is doubled
-   along that axis and the design repeated (at most twice);
+   along that axis (up to the domain's bounds) and the design repeated (at
+   most twice);
 3. **sampling**: ``emcee.EnsembleSampler`` with ``4 d + 8`` walkers started
    in a small ball around the optimum, run in chunks until the chain is
    longer than 50 integrated autocorrelation times and tau changed by less
@@ -47,7 +59,9 @@ family's log-likelihood around the optimum):
    effective sample size are reported;
 4. **forward-model error**: the chain is moved so that its peak (highest
    surrogate value) sits at the mean of the realisations' optima, the better
-   estimate of the noise-free optimum, and
+   estimate of the noise-free optimum (only along directions where the
+   chain is at most ``SHIFT_SPREAD_RATIO`` x wider than that error: on a flat
+   direction both points are arbitrary), and
    every sample is convolved with the error of that mean: a multivariate
    Student t with the sample covariance / K and K - 1 degrees of freedom
    (the covariance is itself estimated from K). Without this step the
@@ -57,10 +71,14 @@ family's log-likelihood around the optimum):
 6. **verification**: a fresh render (new seed, 4x the design's photons) at the posterior
    median, whose log-likelihood is reported beside the surrogate's.
 
-The prior is uniform in the unit-box coordinates (uniform in g and w, log-
-uniform in kappa). Degenerate families (Fig. 1a) show as wide or multi-modal
-posteriors because the surrogate is fitted to the rendered surface, not to a
-Gaussian.
+The prior is uniform in the sampler's coordinates: in the unit box, uniform
+in g and w and log-uniform in kappa; in the appearance coordinates, uniform
+in C-bar and the others. Samples that step 4 moves off the family (C-bar < 0,
+a forward lobe past its bound: outside the prior's support) are dropped.
+Degenerate families (Fig. 1a) show as wide or multi-modal posteriors because
+the surrogate is fitted to the rendered surface, not to a Gaussian, over a
+box that follows the degenerate direction
+(``tests/test_posterior_degeneracy.py``).
 """
 
 from __future__ import annotations
@@ -104,6 +122,10 @@ REALISATION_START_SPREAD = 0.02
 #: 1.92M photons are within 0.0006 of the truth).
 PROFILE_STEP = 0.025
 PROFILE_STEP_MIN = 0.002
+#: The half-width doubles while a stencil's end is its best point, up to this (a start far along
+#: a degenerate family's ridge: soap_hg's hg+iso fit stopped at w 0.72 with the ridge's top at
+#: w 0.9-1, and three passes at +-0.025 climbed to 0.79-0.87 only).
+PROFILE_STEP_MAX = 0.2
 PROFILE_ITERATIONS = 3
 PROFILE_POINTS = 5
 
@@ -118,9 +140,10 @@ CORRELATION_PHOTONS_FACTOR = 4
 REFINE_EVALUATIONS = 8
 
 
-def _refine_optimum(log_l, x0, evaluations: int, step: float) -> np.ndarray:
-    """Local BOBYQA maximisation of ``log_l`` from ``x0`` in the unit box (initial ``step``)."""
+def _refine_optimum(log_l, x0, evaluations: int, step: float, lo=1e-6, hi=1 - 1e-6) -> np.ndarray:
+    """Local BOBYQA maximisation of ``log_l`` from ``x0`` within [lo, hi] (initial ``step``)."""
     dim = len(x0)
+    lo, hi = np.broadcast_to(lo, (dim,)).astype(float), np.broadcast_to(hi, (dim,)).astype(float)
     best = {"f": -math.inf, "x": np.array(x0, dtype=float)}
 
     def objective(x, grad):
@@ -130,53 +153,59 @@ def _refine_optimum(log_l, x0, evaluations: int, step: float) -> np.ndarray:
         return -f
 
     opt = nlopt.opt(nlopt.LN_BOBYQA, dim)
-    opt.set_lower_bounds(np.full(dim, 1e-6))
-    opt.set_upper_bounds(np.full(dim, 1 - 1e-6))
+    opt.set_lower_bounds(lo)
+    opt.set_upper_bounds(hi)
     opt.set_min_objective(objective)
     opt.set_maxeval(int(evaluations))
     opt.set_xtol_rel(1e-4)
     opt.set_initial_step(np.full(dim, step))
     try:
-        opt.optimize(np.clip(x0, 1e-6, 1 - 1e-6))
+        opt.optimize(np.clip(x0, lo, hi))
     except (nlopt.RoundoffLimited, RuntimeError):
         pass  # the best point seen is kept
     return best["x"]
 
 
-def _profile_steps(family: Family, unit) -> np.ndarray:
-    """Per-axis half-widths of the parabola polish: at most ``PROFILE_STEP`` in the unit box and
-    in C-bar (by a central difference of C-bar along the axis), at least ``PROFILE_STEP_MIN``."""
-    unit = np.asarray(unit, dtype=float)
-    steps = np.full(len(unit), PROFILE_STEP)
+def _profile_steps(family: Family, x, coords: "_Coordinates | None" = None) -> np.ndarray:
+    """Per-axis half-widths of the parabola polish at ``x`` (in ``coords``, default the unit box):
+    at most ``PROFILE_STEP`` in the coordinate and in C-bar (by a central difference of C-bar
+    along the axis), at least ``PROFILE_STEP_MIN``."""
+    coords = coords or _unit_coordinates(family)
+    x = np.asarray(x, dtype=float)
+    steps = np.full(len(x), PROFILE_STEP)
     h = 1e-4
-    for i in range(len(unit)):
-        lo, hi = unit.copy(), unit.copy()
-        lo[i], hi[i] = max(unit[i] - h, 1e-6), min(unit[i] + h, 1 - 1e-6)
-        slope = abs(family.phase(family.from_unit(hi)).mean_cosine
-                    - family.phase(family.from_unit(lo)).mean_cosine) / max(hi[i] - lo[i], 1e-12)
+    for i in range(len(x)):
+        lo, hi = x.copy(), x.copy()
+        lo[i], hi[i] = max(x[i] - h, coords.lo[i]), min(x[i] + h, coords.hi[i])
+        c_lo, c_hi = family.appearance_from_unit(coords.to_unit(np.array([lo, hi])))[:, 0]
+        slope = abs(c_hi - c_lo) / max(hi[i] - lo[i], 1e-12)
+        if not math.isfinite(slope):  # no phase function at a side: keep the default
+            continue
         if slope > 1.0:  # C-bar moves faster than the unit coordinate: narrow the stencil
             steps[i] = max(PROFILE_STEP / slope, PROFILE_STEP_MIN)
     return steps
 
 
-def _profile_optimum(log_l, x0, step, iterations: int, points: int) -> np.ndarray:
+def _profile_optimum(log_l, x0, step, iterations: int, points: int, lo=1e-6, hi=1 - 1e-6) -> np.ndarray:
     """Coordinate-wise polish of a maximum of ``log_l`` by symmetric least-squares parabolas.
 
     Along each axis in turn: ``points`` renders evenly over +-``step`` about the
     current point, a least-squares parabola through them, and a move to its
     vertex when it is a maximum within the stencil (then the step halves), else
-    to the best stencil point. The log-likelihood of one render realisation is
+    to the best stencil point (and the step doubles, up to ``PROFILE_STEP_MAX``,
+    when the values are monotone across the stencil: the maximum is further on). The log-likelihood of one render realisation is
     only piecewise smooth and, near g = 0.9, strongly skewed: a parabola through
     a symmetric stencil averages over its steps, where a local optimiser stops
     on them or a wide response surface is pulled by the skew.
     """
     x = np.array(x0, dtype=float)
     step = np.array(step, dtype=float)
+    lo, hi = np.broadcast_to(lo, x.shape), np.broadcast_to(hi, x.shape)
     offsets = np.linspace(-1.0, 1.0, points)
     for _ in range(iterations):
         for i in range(len(x)):
             trial = np.repeat(x[None, :], points, axis=0)
-            trial[:, i] = np.clip(x[i] + offsets * step[i], 1e-6, 1 - 1e-6)
+            trial[:, i] = np.clip(x[i] + offsets * step[i], lo[i], hi[i])
             t = trial[:, i] - x[i]
             y = np.array([log_l(p) for p in trial])
             ok = y > -1e299
@@ -184,10 +213,16 @@ def _profile_optimum(log_l, x0, step, iterations: int, points: int) -> np.ndarra
                 continue
             c = np.polyfit(t[ok], y[ok], 2)
             if c[0] < 0 and abs(-c[1] / (2 * c[0])) <= step[i]:
-                x[i] = float(np.clip(x[i] - c[1] / (2 * c[0]), 1e-6, 1 - 1e-6))
+                x[i] = float(np.clip(x[i] - c[1] / (2 * c[0]), lo[i], hi[i]))
                 step[i] *= 0.5
             else:
-                x[i] = float(trial[ok][int(np.argmax(y[ok])), i])
+                best = int(np.argmax(np.where(ok, y, -np.inf)))
+                x[i] = float(trial[best, i])
+                rising = np.diff(y[ok]) > 0
+                if (rising.all() or not rising.any()) and lo[i] < x[i] < hi[i]:
+                    # still climbing (monotone across the stencil, not render noise about a maximum):
+                    # the next stencil is twice as wide, so a start far along a ridge reaches its top
+                    step[i] = min(2.0 * step[i], PROFILE_STEP_MAX)
     return x
 
 
@@ -201,6 +236,31 @@ def _forward_model_error(optima) -> tuple[np.ndarray, np.ndarray]:
     optima = np.atleast_2d(optima)
     cov = np.atleast_2d(np.cov(optima, rowvar=False, ddof=1))
     return optima.mean(axis=0), cov
+
+
+#: Step 4 moves the chain only along directions where its spread is less than this many times the
+#: forward-model error's: along wider ones that error is negligible (it adds < 6 % to the width), and
+#: on a flat direction (a degenerate family) the chain's peak and the realisations' optima are both
+#: arbitrary, so their difference is noise that would push the chain against the box (measured: a
+#: shift of 0.56 in g_b's unit coordinate on the flat-axis test, which piled the chain on the bound).
+SHIFT_SPREAD_RATIO = 3.0
+
+
+def _resolved_shift(shift, chain, mc_cov) -> np.ndarray:
+    """The components of step 4's ``shift`` along the directions the data resolve.
+
+    In the eigenbasis of the chain's covariance, a component is kept where the
+    chain's standard deviation along it is at most ``SHIFT_SPREAD_RATIO`` x the
+    forward-model error's (``mc_cov``) along it, and dropped elsewhere.
+    """
+    shift = np.asarray(shift, dtype=float)
+    if len(chain) < 2 * len(shift) + 2:
+        return shift
+    vals, vecs = np.linalg.eigh(np.atleast_2d(np.cov(chain, rowvar=False)))
+    spread = np.sqrt(np.maximum(vals, 0.0))
+    error = np.sqrt(np.maximum(np.einsum("ik,ij,jk->k", vecs, np.atleast_2d(mc_cov), vecs), 0.0))
+    keep = spread <= SHIFT_SPREAD_RATIO * error
+    return vecs @ np.where(keep, vecs.T @ shift, 0.0)
 
 
 def _student_t_draws(rng, cov, dof: int, n: int) -> np.ndarray:
@@ -242,8 +302,9 @@ class Posterior:
     seconds : float
     notes : list of str
     forward_model_sigma : dict
-        By parameter: the standard deviation (unit box) of one render
-        realisation's optimum (step 4).
+        By sampler coordinate (``mean_cosine`` first in the appearance
+        coordinates, else the parameters' unit-box coordinates): the standard
+        deviation of one render realisation's optimum (step 4).
     noise_inflation : float
         The residual correlation's inflation (step 1: the largest block-sum
         ratio, at least 1), by which the log-likelihood was divided.
@@ -305,6 +366,118 @@ def _optimum_and_correlation(model: ForwardModel, values, photons: int, seed: in
     return design_log_l, correlation
 
 
+@dataclass(frozen=True)
+class _Coordinates:
+    """The sampler's coordinates (step 1): names, bounds and maps from and to unit-box rows.
+
+    ``to_unit`` gives NaN rows where there is no phase function of the family (C-bar < 0).
+    """
+
+    names: list
+    lo: np.ndarray
+    hi: np.ndarray
+    to_unit: Callable[[np.ndarray], np.ndarray]
+    from_unit: Callable[[np.ndarray], np.ndarray]
+
+
+def _unit_coordinates(family: Family) -> _Coordinates:
+    """The unit box itself (uniform in g and w, log-uniform in kappa)."""
+    def to_unit(x):
+        x = np.array(x, dtype=float)
+        rows = np.atleast_2d(x)
+        rows[family.appearance_from_unit(rows)[:, 0] < 0.0] = np.nan
+        return rows.reshape(x.shape)
+
+    dim = family.dimension
+    return _Coordinates(family.names, np.full(dim, 1e-6), np.full(dim, 1 - 1e-6), to_unit,
+                        lambda u: np.array(u, dtype=float))
+
+
+def _appearance_coordinates(family: Family) -> _Coordinates:
+    """C-bar in place of the forward lobe's coordinate (``Family.appearance_from_unit``); C-bar
+    within [0, the forward lobe's largest], the others within the unit box."""
+    dim = family.dimension
+    lo, hi = np.full(dim, 1e-6), np.full(dim, 1 - 1e-6)
+    lo[0], hi[0] = 0.0, family.appearance_from_unit(np.r_[1 - 1e-9, np.full(dim - 1, 0.5)])[0]
+    return _Coordinates(["mean_cosine"] + family.names[1:], lo, hi, family.unit_from_appearance,
+                        family.appearance_from_unit)
+
+
+#: Step of the finite differences of the log-likelihood's curvature at the optimum (unit box).
+CURVATURE_STEP = 0.02
+
+#: Precision of the uniform prior over a unit range (variance 1/12): regularises flat directions in
+#: the comparison of coordinates (``_misalignment``).
+PRIOR_PRECISION = 12.0
+
+
+def _unit_hessian(log_l, x0, f0: float, delta: float):
+    """(H, probe points, their values): minus the log-likelihood's Hessian at ``x0`` (unit box).
+
+    Central second differences along the axes (a side without a phase function mirrors the
+    other), one-sided mixed differences ``f(x + a e_i + b e_j)`` off the diagonal (a pair whose
+    corner has none: 0): 2 d + d (d - 1) / 2 renders.
+    """
+    dim = len(x0)
+    hess = np.zeros((dim, dim))
+    points, values, side, f_side = [], [], np.empty(dim), np.empty(dim)
+    for i in range(dim):
+        step = np.zeros(dim)
+        step[i] = delta
+        lo, hi = np.clip(x0 - step, 1e-6, 1 - 1e-6), np.clip(x0 + step, 1e-6, 1 - 1e-6)
+        fl, fh = log_l(lo), log_l(hi)
+        points += [lo, hi]
+        values += [fl, fh]
+        side[i], f_side[i] = (hi[i] - x0[i], fh) if fh > -1e299 else (lo[i] - x0[i], fl)
+        fl, fh = (fh if fl <= -1e299 else fl), (fl if fh <= -1e299 else fh)
+        hess[i, i] = -(fl + fh - 2.0 * f0) / delta**2
+    for i in range(dim):
+        for j in range(i + 1, dim):
+            corner = np.array(x0, dtype=float)
+            corner[i] += side[i]
+            corner[j] += side[j]
+            f = log_l(corner)
+            points.append(corner)
+            values.append(f)
+            if f > -1e299 and side[i] and side[j] and f_side[i] > -1e299 and f_side[j] > -1e299:
+                hess[i, j] = hess[j, i] = -(f - f_side[i] - f_side[j] + f0) / (side[i] * side[j])
+    return hess, points, values
+
+
+def _misalignment(hessian) -> float:
+    """How far a curvature is from axis-aligned: the sum over axes of log(H_ii (H^-1)_ii), each the
+    variance inflation of that axis's marginal over its conditional (0 when H is diagonal), with H's
+    negative eigenvalues clipped and the prior precision over a unit range added."""
+    vals, vecs = np.linalg.eigh(0.5 * (hessian + hessian.T))
+    h = (vecs * np.maximum(vals, 0.0)) @ vecs.T + PRIOR_PRECISION * np.eye(len(vals))
+    return float(np.sum(np.log(np.diag(h) * np.diag(np.linalg.inv(h)))))
+
+
+def _sampling_coordinates(family: Family, x0, hessian_unit) -> tuple[_Coordinates, np.ndarray]:
+    """The sampler's coordinates (step 1) and the curvature in them.
+
+    The unit box, or the appearance coordinates (C-bar in place of the forward lobe's coordinate)
+    where the curvature, carried over by the coordinate map's Jacobian (H_z = J^T H_u J), is closer
+    to axis-aligned (``_misalignment``); the unit box when the map has no derivative at ``x0``.
+    """
+    unit = _unit_coordinates(family)
+    appearance = _appearance_coordinates(family)
+    z0 = appearance.from_unit(np.asarray(x0, dtype=float))
+    h = 1e-6
+    dim = len(z0)
+    jacobian = np.empty((dim, dim))
+    for k in range(dim):
+        dz = np.zeros(dim)
+        dz[k] = h
+        jacobian[:, k] = (appearance.to_unit(z0 + dz) - appearance.to_unit(z0 - dz)) / (2 * h)
+    if not np.all(np.isfinite(jacobian)):
+        return unit, hessian_unit
+    hessian_z = jacobian.T @ hessian_unit @ jacobian
+    if _misalignment(hessian_z) < _misalignment(hessian_unit):
+        return appearance, hessian_z
+    return unit, hessian_unit
+
+
 def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
                      settings: FitSettings | None = None, max_steps: int = 20_000,
                      seed: int = 0, progress: Callable[[dict], None] | None = None) -> Posterior:
@@ -326,12 +499,28 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
             progress({"stage": "design", "nfev": model.renders})
         return like.log_likelihood
 
+    # the sampler's coordinates: the unit box's or the appearance coordinates, whichever the
+    # log-likelihood's curvature at the fit's optimum is closer to axis-aligned in (the design box
+    # is axis-aligned and grows along axes; step 0's polish is coordinate-wise)
+    f_fit = log_l(x0)
+    hessian_unit, probes_x, probes_y = _unit_hessian(log_l, x0, f_fit, CURVATURE_STEP)
+    design_u, design_y = [x0] + probes_x, [f_fit] + probes_y
+    coords, hessian = _sampling_coordinates(family, x0, hessian_unit)
+    to_unit, z_lo, z_hi = coords.to_unit, coords.lo, coords.hi
+    if coords.names[0] != family.names[0]:
+        notes.append("sampled in the appearance coordinates (C-bar in place of "
+                     f"{family.names[0]}): the local curvature is closer to axis-aligned there")
+
+    def log_l_z(z, seed=settings.seed) -> float:
+        unit = to_unit(z)
+        return -1e300 if np.isnan(unit[0]) else log_l(unit, seed)
+
     # 0. the optimum in MC_REALISATIONS independent render realisations (realisation 0 is the
     # design's), from the fit's optimum, which was found with fewer photons
     seeds = [settings.seed + 7919 * k for k in range(MC_REALISATIONS)]
-    first = _refine_optimum(log_l, x0, REFINE_EVALUATIONS + 5 * dim, 0.02)
-    steps = _profile_steps(family, first)
-    optima = [_profile_optimum(log_l, first, steps, PROFILE_ITERATIONS, PROFILE_POINTS)]
+    first = _refine_optimum(log_l_z, coords.from_unit(x0), REFINE_EVALUATIONS + 5 * dim, 0.02, z_lo, z_hi)
+    steps = _profile_steps(family, first, coords)
+    optima = [_profile_optimum(log_l_z, first, steps, PROFILE_ITERATIONS, PROFILE_POINTS, z_lo, z_hi)]
     rng = np.random.default_rng(seed)
     for k, seed_k in enumerate(seeds[1:], start=1):
         if progress is not None:
@@ -339,43 +528,36 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
         # each polish starts at a random point near the first optimum: on a piecewise smooth
         # surface it ends near where it starts, and a common start would shrink the scatter
         spread = REALISATION_START_SPREAD * steps / PROFILE_STEP
-        start = np.clip(optima[0] + spread * rng.normal(size=dim), 1e-6, 1 - 1e-6)
-        optima.append(_profile_optimum(lambda x, s=seed_k: log_l(x, s), start, steps,
-                                       PROFILE_ITERATIONS, PROFILE_POINTS))
-    optima = np.array(optima)
-    centre, mc_cov = _forward_model_error(optima)
+        start = np.clip(optima[0] + spread * rng.normal(size=dim), z_lo, z_hi)
+        optima.append(_profile_optimum(lambda x, s=seed_k: log_l_z(x, s), start, steps,
+                                       PROFILE_ITERATIONS, PROFILE_POINTS, z_lo, z_hi))
+    optima_z = np.array(optima)
+    centre, mc_cov = _forward_model_error(optima_z)
     mc_sigma = np.sqrt(np.diag(mc_cov))
-    x0 = optima[0]
+    x0 = optima_z[0]
 
-    # 1. axis curvature -> box scale; at the optimum, the residuals' correlation (RAW)
-    f0, correlation = _optimum_and_correlation(model, family.from_unit(x0), photons, settings.seed)
+    # 1. at the optimum, the residuals' correlation (RAW)
+    f0, correlation = _optimum_and_correlation(model, family.from_unit(to_unit(x0)), photons, settings.seed)
     inflation = correlation.inflation
     if inflation > 1.0:
         notes.append(f"residuals correlated beyond the noise model (block-sum excess "
                      + ", ".join(f"{k}x{k} px {r:.2f}" for k, r in correlation.ratios.items())
                      + f"): the log-likelihood is divided by {inflation:.2f}")
-    delta = 0.02
-    scale = np.empty(dim)
-    design_x, design_y = [x0], [f0]
-    for i in range(dim):
-        step = np.zeros(dim)
-        step[i] = delta
-        lo, hi = np.clip(x0 - step, 1e-6, 1 - 1e-6), np.clip(x0 + step, 1e-6, 1 - 1e-6)
-        fl, fh = log_l(lo), log_l(hi)
-        design_x += [lo, hi]
-        design_y += [fl, fh]
-        curvature = max(-(fl + fh - 2.0 * f0) / delta**2, 1e-6)
-        # the box holds the realisations' optima too
-        scale[i] = float(np.clip(max(math.sqrt(2.0 * BOX_LOG_L_DROP / curvature), 3.0 * mc_sigma[i]), 0.002, 0.5))
+
+    # the box reaches ~BOX_LOG_L_DROP below the maximum along each axis, and holds the realisations' optima
+    curvature = np.maximum(np.diag(hessian), 1e-6)
+    scale = np.clip(np.maximum(np.sqrt(2.0 * BOX_LOG_L_DROP / curvature), 3.0 * mc_sigma), 0.002, 0.5)
+    design_x = list(coords.from_unit(np.array(design_u))) + [x0]
+    design_y.append(f0)
 
     for attempt in range(3):
-        box_lo = np.clip(x0 - scale, 1e-6, 1 - 1e-6)
-        box_hi = np.clip(x0 + scale, 1e-6, 1 - 1e-6)
+        box_lo = np.clip(x0 - scale, z_lo, z_hi)
+        box_hi = np.clip(x0 + scale, z_lo, z_hi)
         lhs = qmc.LatinHypercube(d=dim, seed=rng).random(8 * dim + 4)
         for u in lhs:
             x = box_lo + u * (box_hi - box_lo)
             design_x.append(x)
-            design_y.append(log_l(x))
+            design_y.append(log_l_z(x))
         xs, ys = np.array(design_x), np.array(design_y)
         ok = ys > -1e299
         span = (box_hi - box_lo)
@@ -384,15 +566,19 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
         best = float(np.max(ys[ok]))
 
         def log_prob(x):
-            if np.any(x <= box_lo) or np.any(x >= box_hi):
-                return -np.inf
-            value = float(surrogate(((x - box_lo) / span)[None, :])[0])
-            return (value - best) / inflation if math.isfinite(value) else -np.inf
+            # vectorised over walkers; uniform prior in the appearance coordinates within the box
+            x = np.atleast_2d(x)
+            inside = np.all((x > box_lo) & (x < box_hi), axis=1) & ~np.isnan(to_unit(x)[:, 0])
+            out = np.full(len(x), -np.inf)
+            if inside.any():
+                value = surrogate((x[inside] - box_lo) / span)
+                out[inside] = np.where(np.isfinite(value), (value - best) / inflation, -np.inf)
+            return out
 
         walkers = 4 * dim + 8
         start = x0 + 0.01 * scale * rng.normal(size=(walkers, dim))
         start = np.clip(start, box_lo + 1e-9, box_hi - 1e-9)
-        sampler = emcee.EnsembleSampler(walkers, dim, log_prob, vectorize=False)
+        sampler = emcee.EnsembleSampler(walkers, dim, log_prob, vectorize=True)
         state = start
         tau_old = None
         converged = False
@@ -411,24 +597,34 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
         chain = sampler.get_chain(**kept)
         chain_log_prob = sampler.get_log_prob(**kept)
         at_wall = np.mean((chain - box_lo < 0.02 * span) | (box_hi - chain < 0.02 * span), axis=0)
-        grow = (at_wall > 0.02) & ((box_lo > 1e-5) | (box_hi < 1 - 1e-5))
+        grow = (at_wall > 0.02) & ((box_lo > z_lo + 1e-5) | (box_hi < z_hi - 1e-5))
         if not grow.any() or attempt == 2:
             if grow.any():
                 notes.append("posterior mass still at the design-box wall after two enlargements")
             break
-        scale = np.where(grow, np.minimum(2.0 * scale, 0.5), scale)
-        notes.append(f"design box enlarged along {[family.names[i] for i in np.where(grow)[0]]}")
+        scale = np.where(grow, np.minimum(2.0 * scale, 1.0), scale)  # the box is clipped to the domain
+        notes.append(f"design box enlarged along {[coords.names[i] for i in np.where(grow)[0]]}")
 
     # 4. the chain's peak moves to the realisations' mean optimum, and the chain is widened by
     # that mean's error. The peak, not realisation 0's optimum: on a render noisy next to the data
     # the surrogate through the design peaks off that profile optimum (soap_hg at 2k photons: by
     # 0.02 in g, and the 95 % interval missed all five realisations' optima)
-    shift = centre - chain[int(np.argmax(chain_log_prob))]
-    chain = chain + shift + _student_t_draws(rng, mc_cov / MC_REALISATIONS, MC_REALISATIONS - 1, len(chain))
-    chain = np.clip(chain, 1e-9, 1 - 1e-9)
-    forward_model_sigma = {n: float(v) for n, v in zip(family.names, mc_sigma)}
-    notes.append(f"forward-model error of one render's optimum (unit box), from {MC_REALISATIONS} realisations: "
-                 + ", ".join(f"{n} {v:.2g}" for n, v in zip(family.names, mc_sigma))
+    shift = _resolved_shift(centre - chain[int(np.argmax(chain_log_prob))], chain, mc_cov)
+    moved = chain + shift + _student_t_draws(rng, mc_cov / MC_REALISATIONS, MC_REALISATIONS - 1, len(chain))
+    unit = to_unit(moved)
+    # samples moved off the family (no phase function there: outside the prior's support) are dropped
+    kept_rows = ~np.isnan(unit[:, 0])
+    if kept_rows.mean() < 0.5:  # a chain pressed against the support's edge: clip rather than lose it
+        unit = to_unit(np.clip(moved, z_lo, z_hi))
+        kept_rows = ~np.isnan(unit[:, 0])
+        if not kept_rows.any():
+            unit, kept_rows = to_unit(chain), np.ones(len(chain), dtype=bool)
+    if not kept_rows.all():
+        notes.append(f"{1 - kept_rows.mean():.1%} of the samples moved off the family by step 4 were dropped")
+    chain = np.clip(unit[kept_rows], 1e-9, 1 - 1e-9)
+    forward_model_sigma = {n: float(v) for n, v in zip(coords.names, mc_sigma)}
+    notes.append(f"forward-model error of one render's optimum (sampler's coordinates), from {MC_REALISATIONS} "
+                 "realisations: " + ", ".join(f"{n} {v:.2g}" for n, v in forward_model_sigma.items())
                  + f"; the chain is centred on their mean (shift {', '.join(f'{v:+.2g}' for v in shift)}) "
                  f"and widened by its error (Student t, {MC_REALISATIONS - 1} degrees of freedom)")
 
@@ -458,7 +654,7 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
         acceptance=float(np.mean(sampler.acceptance_fraction)),
         effective_samples=float(walkers * steps / max(float(np.max(tau)), 1.0)),
         converged=bool(converged), design_renders=model.renders,
-        surrogate_log_likelihood=float(inflation * log_prob(median_x) + best),
+        surrogate_log_likelihood=float(surrogate((coords.from_unit(median_x[None, :]) - box_lo) / span)[0]),
         verified_log_likelihood=float(like.log_likelihood),
         seconds=time.perf_counter() - started, notes=notes, forward_model_sigma=forward_model_sigma,
         noise_inflation=float(inflation),

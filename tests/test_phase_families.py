@@ -64,3 +64,31 @@ def test_a_single_lobe_is_nested_in_the_two_component_families_of_its_kind():
                                    ("vmf", "vmf+hg", [8.0, -0.3, 1.0]), ("vmf", "vmf+vmf", [8.0, -5.0, 1.0])]:
         np.testing.assert_allclose(family(larger).phase(values).pdf(cos), family(single).phase([values[0]]).pdf(cos),
                                    rtol=1e-12)
+
+
+@pytest.mark.parametrize("name", list(FAMILIES))
+@pytest.mark.parametrize("fit_medium", [False, True])
+def test_appearance_coordinates_hold_the_mean_cosine_and_round_trip(name, fit_medium, rng):
+    # the first appearance coordinate is the family's C-bar (Eq. 5, from the phase function built
+    # by Family.phase, an independent path); the inverse recovers the unit box to rounding (vMF:
+    # Newton on the Langevin function, tolerance 1e-13 relative in kappa)
+    fam = family(name, fit_medium=fit_medium)
+    unit = rng.uniform(0.01, 0.99, size=(300, fam.dimension))
+    z = fam.appearance_from_unit(unit)
+    mean_cosine = np.array([fam.phase(fam.from_unit(u)).mean_cosine for u in unit])
+    np.testing.assert_allclose(z[:, 0], mean_cosine, atol=1e-12)
+    np.testing.assert_array_equal(z[:, 1:], unit[:, 1:])
+    back = fam.unit_from_appearance(z)
+    feasible = mean_cosine >= 0.0
+    np.testing.assert_allclose(back[feasible], unit[feasible], atol=1e-10)
+    assert np.all(np.isnan(back[~feasible]))  # C-bar < 0: no phase function of the paper's set
+    assert fam.unit_from_appearance(z[0]).shape == (fam.dimension,)
+
+
+def test_appearance_coordinates_have_no_point_where_the_forward_lobe_leaves_its_bounds():
+    # hg+iso at C-bar 0.5 needs g = 0.5 / w: w = 0.5 would need g = 1 > 0.98
+    fam = family("hg+iso")
+    w_unit = fam.parameters[1].unit_from_values([0.5, 0.6])
+    back = fam.unit_from_appearance(np.array([[0.5, w_unit[0]], [0.5, w_unit[1]]]))
+    assert np.all(np.isnan(back[0]))
+    np.testing.assert_allclose(fam.from_unit(back[1]), [0.5 / 0.6, 0.6])

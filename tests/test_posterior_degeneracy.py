@@ -17,18 +17,17 @@ from renderer.phase.families import family
 SAMPLES = Path(__file__).resolve().parents[1] / "samples"
 
 
-@pytest.mark.xfail(strict=True, reason="known gap (issue 5): the design box is axis-aligned and grows only where the "
-                   "chain presses on its wall; on a curved ridge across the axes the surrogate falls off past the "
-                   "design points and the chain stays there (measured: g's 95 % interval [0.69, 0.75] of the ridge's "
-                   "0.5-0.98). Pushing the chain's farthest samples out (1.5x, 2x) did not follow the curved ridge.")
 def test_a_ridge_of_equal_appearance_gives_a_wide_posterior_along_it(monkeypatch):
     # Fig. 1a: different phase functions, one appearance. A stand-in for the renders whose
     # likelihood depends on hg+iso's (g, w) only through C-bar = w g (a perfect ridge, 0.002
     # wide in C-bar; each render seed shifts it by up to 1e-4, as render noise would). The
     # posterior must follow the ridge across the box (g from 0.5 at w = 1 to the bound 0.98 at
     # w = 0.51): g's 95 % interval spans most of that, while C-bar stays pinned to the ridge.
-    # The design box starts around the optimum and grows where the chain presses on its wall
-    # (fitting.posterior, step 2); a posterior held to that first box would be false precision.
+    # In the unit box the ridge is a curve across the axes, and the axis-aligned design box (which
+    # grows only where the chain presses on its wall) held g to [0.69, 0.75]: false precision. The
+    # local curvature is axis-aligned in the appearance coordinates (C-bar, w), so the posterior
+    # samples there (fitting.posterior, step 1), where the ridge is the w axis: measured g
+    # [0.51, 0.96], w [0.52, 0.98], C-bar [0.496, 0.504].
     fam = family("hg+iso")
 
     def score(self, values, photons, seed, weighted=True):
@@ -51,18 +50,19 @@ def test_a_ridge_of_equal_appearance_gives_a_wide_posterior_along_it(monkeypatch
     assert c_hi - c_lo < 0.01 and c_lo < 0.5 < c_hi
     samples = np.array([post.samples["g"], post.samples["w"]])
     assert np.all(np.abs(samples[0] * samples[1] - 0.5) < 0.01)  # on the ridge
-    assert any("enlarged" in note for note in post.notes)
+    assert any("appearance coordinates" in note for note in post.notes)
 
 
 def test_a_parameter_the_glow_does_not_constrain_has_a_posterior_as_wide_as_its_prior(monkeypatch):
     # the degeneracy along an axis: hg+hg's backward g_b, with a backward weight too small to show,
-    # leaves the stand-in likelihood flat (it depends on g and w only). Its axis curvature is
-    # zero, so the design box spans g_b's range about the optimum (fitting.posterior, step 1),
-    # and the 95 % interval is wide: measured [-0.60, 0.00] of [-0.95, 0] (a uniform prior's
-    # central 95 % would be 0.90 wide; step 4's centring on the realisations' mean optimum, which
-    # is arbitrary along a flat axis, moved the chain by +0.33 towards the bound 0, where the
-    # clipped samples pile up: a distortion, not false precision), while g stays at its width
-    # (2 x 1.96 x 0.003 = 0.012, with the forward-model error)
+    # leaves the stand-in likelihood flat (it depends on g and w only). The curvature is axis-
+    # aligned in the unit box (in the appearance coordinates the flat line would cross C-bar), so
+    # the posterior samples there (fitting.posterior, step 1); g_b's axis curvature is zero, the
+    # design box spans its range, and the 95 % interval is as wide as the prior's: measured
+    # [-0.93, -0.02] of [-0.95, 0] (a uniform prior's central 95 %: [-0.93, -0.02]). Step 4 does
+    # not move the chain along the flat axis, where the realisations' optima are arbitrary (before
+    # SHIFT_SPREAD_RATIO: a shift of +0.33 towards the bound, and [-0.60, 0.00]); g stays at its
+    # width (2 x 1.96 x 0.003 = 0.012)
     fam = family("hg+hg")
 
     def score(self, values, photons, seed, weighted=True):
@@ -77,5 +77,28 @@ def test_a_parameter_the_glow_does_not_constrain_has_a_posterior_as_wide_as_its_
     fit = _result(fam, fam.to_unit([0.5, -0.4, 0.97]), True, {}, 0, 0.0)
     post = sample_posterior(measurement, fam, fit, FitSettings(photons=1_000), max_steps=4_000)
     lo, hi = post.interval95["g_b"]
-    assert hi - lo > 0.5 * 0.95, (post.interval95, post.notes)
+    assert hi - lo > 0.8 * 0.95, (post.interval95, post.notes)
     assert post.interval95["g"][1] - post.interval95["g"][0] < 0.03
+    assert not any("appearance coordinates" in note for note in post.notes)
+
+
+def test_misalignment_is_zero_for_an_axis_aligned_curvature_and_grows_with_correlation():
+    from fitting.posterior import _misalignment
+
+    assert _misalignment(np.diag([4e4, 0.0, 9e2])) == pytest.approx(0.0, abs=1e-12)
+    ridge = 1e5 * np.outer([0.7, 0.5], [0.7, 0.5])  # rank 1: curvature across a ridge only
+    # the marginal of each axis is wider than its conditional by the whole ridge (the prior's
+    # precision, 12 per unit range, bounds it): log(H_ii (H^-1)_ii) ~ log(1e5 n_i^2 n_j^2 / 12) each
+    assert _misalignment(ridge) > 2 * 5.0
+    assert _misalignment(np.array([[1e4, 3e3], [3e3, 1e4]])) > _misalignment(np.array([[1e4, 1e3], [1e3, 1e4]]))
+
+
+def test_the_chain_is_not_moved_along_a_direction_much_wider_than_the_forward_model_error(rng):
+    from fitting.posterior import SHIFT_SPREAD_RATIO, _resolved_shift
+
+    # axis 0 resolved (spread 0.001, error 0.001), axis 1 flat (spread 0.26, error 0.03)
+    chain = rng.normal(size=(5000, 2)) * [0.001, 0.26]
+    mc_cov = np.diag([0.001, 0.03]) ** 2
+    assert 0.26 > SHIFT_SPREAD_RATIO * 0.03
+    shift = _resolved_shift(np.array([0.0015, 0.5]), chain, mc_cov)
+    np.testing.assert_allclose(shift, [0.0015, 0.0], atol=2e-5)  # the eigenbasis is the axes to sampling error

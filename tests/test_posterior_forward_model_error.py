@@ -58,7 +58,7 @@ def test_posterior_forward_model_error_matches_the_scatter_of_independent_render
         c = np.polyfit(grid - g0, ll, 2)
         vertices.append(g0 - c[1] / (2 * c[0]))
     empirical = float(np.std(vertices, ddof=1))
-    estimated = post.forward_model_sigma["g"] * 0.98  # unit box -> g (g in [0, 0.98])
+    estimated = post.forward_model_sigma["g"] * 0.98  # unit box -> g (g in [0, 0.98]; one axis: always aligned)
     # two standard deviations from 5 and 8 draws: their ratio is within [0.25, 4] ~99 % of the
     # time (F distribution, 4 and 7 degrees of freedom); measured 0.0032 against 0.0039. The
     # budget and the profile's width matter: at 2k photons, with renders far noisier than the
@@ -126,3 +126,16 @@ def test_the_posterior_divides_the_log_likelihood_by_a_measured_residual_correla
     log_l, correlation = _optimum_and_correlation(ForwardModel(noisy, family("hg")), values, 240_000, 1)
     assert correlation.inflation > 1.5 and correlation.ratios[4] > 1.5
     assert np.isfinite(log_l)
+
+
+def test_profile_polish_climbs_to_a_maximum_far_from_its_start():
+    from fitting.posterior import _profile_optimum
+
+    # a gentle slope along axis 1 (a degenerate family's ridge climbs slowly) to a maximum 0.16 away:
+    # at a fixed +-0.025 the three passes would end 0.075 along; the widening stencil (+-0.025,
+    # 0.05, 0.1) reaches 0.175
+    def log_l(x):
+        return -4e5 * (x[0] - 0.4) ** 2 - 2e3 * (x[1] - 0.86) ** 2
+
+    found = _profile_optimum(log_l, np.array([0.4, 0.7]), np.full(2, 0.025), 3, 5)
+    assert abs(found[1] - 0.86) < 0.01 and abs(found[0] - 0.4) < 0.002, found

@@ -25,6 +25,12 @@ fit treats an infeasible point as having no likelihood. kappa is mapped on a
 log scale (its effect on the phase function is roughly logarithmic).
 Optionally ``sigma_s_per_mm`` and ``sigma_a_per_mm`` are fitted too, on log
 scales, within [0.05, 50] and [1e-4, 5] per mm.
+
+The *appearance coordinates* (:meth:`Family.appearance_from_unit`) are the
+unit box with the forward lobe's coordinate replaced by the family's C-bar
+(Eq. 5): C-bar is the first appearance axis (Sec. 6), so phase functions of
+one appearance (Fig. 1a: w g = const for hg+iso) lie along the other axes
+there, not on a curve across them. The posterior samples in them.
 """
 
 from __future__ import annotations
@@ -34,7 +40,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from renderer.phase import HenyeyGreenstein, Isotropic, Mixture, PhaseFunction, VonMisesFisher
+from renderer.phase import (HenyeyGreenstein, Isotropic, Mixture, PhaseFunction, VonMisesFisher, langevin,
+                            vmf_kappa_from_mean_cosine)
 
 __all__ = ["Parameter", "Family", "FAMILIES", "family", "family_of", "FamilyError"]
 
@@ -73,6 +80,20 @@ class Parameter:
         value = sign * math.exp(x) if self.log else x
         return min(max(value, min(self.lo, self.hi)), max(self.lo, self.hi))
 
+    def values_from_unit(self, unit) -> np.ndarray:
+        """Vectorised: unit-box coordinates (the logistic of the unbounded ones) -> values."""
+        sign, a, b = self._edges()
+        x = a + np.clip(np.asarray(unit, dtype=np.float64), 0.0, 1.0) * (b - a)
+        values = sign * np.exp(x) if self.log else x
+        return np.clip(values, min(self.lo, self.hi), max(self.lo, self.hi))
+
+    def unit_from_values(self, values) -> np.ndarray:
+        """Vectorised inverse of :meth:`values_from_unit` (clipped to [1e-12, 1 - 1e-12])."""
+        sign, a, b = self._edges()
+        values = np.asarray(values, dtype=np.float64)
+        x = np.log(np.maximum(np.abs(values), 1e-300)) if self.log else values
+        return np.clip((x - a) / (b - a), 1e-12, 1.0 - 1e-12)
+
 
 _G_FORWARD = Parameter("g", 0.0, 0.98)
 _KAPPA_FORWARD = Parameter("kappa", 0.05, 150.0, log=True)
@@ -86,6 +107,12 @@ _MEDIUM = (Parameter("sigma_s_per_mm", 0.05, 50.0, log=True),
 
 def _lobe(kind: str, value: float) -> PhaseFunction:
     return HenyeyGreenstein(value) if kind == "hg" else VonMisesFisher(value)
+
+
+def _lobe_mean_cosine(kind: str, values) -> np.ndarray:
+    """Vectorised C-bar of HG lobes (g) or vMF lobes (the Langevin function of kappa)."""
+    values = np.asarray(values, dtype=np.float64)
+    return values if kind == "hg" else langevin(values)
 
 
 @dataclass(frozen=True)
@@ -170,6 +197,57 @@ class Family:
         """The unit box (the optimiser's coordinates) -> natural values."""
         unit = np.clip(np.asarray(unit, dtype=np.float64), 1e-9, 1.0 - 1e-9)
         return self.from_unbounded(np.log(unit / (1.0 - unit)))
+
+    def _other_lobe(self, unit: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(w, C-bar of the second lobe) at unit-box rows: (1, 0) for a single lobe."""
+        n = unit.shape[0]
+        if self._second is None:
+            return np.ones(n), np.zeros(n)
+        if self._second == "iso":
+            return self.parameters[1].values_from_unit(unit[:, 1]), np.zeros(n)
+        c_b = _lobe_mean_cosine(self._second, self.parameters[1].values_from_unit(unit[:, 1]))
+        return self.parameters[2].values_from_unit(unit[:, 2]), c_b
+
+    def _forward_mean_cosine_range(self) -> tuple[float, float]:
+        p = self.parameters[0]
+        lo, hi = _lobe_mean_cosine(self._forward, [p.lo, p.hi])
+        return float(lo), float(hi)
+
+    def appearance_from_unit(self, unit) -> np.ndarray:
+        """Unit-box points -> appearance coordinates (module docstring).
+
+        The forward lobe's coordinate becomes the family's C-bar, Eq. (5):
+        ``w C_f + (1 - w) C_b`` (``C_f`` = g for HG, the Langevin function of
+        kappa for vMF); the other coordinates are kept. Rows are points.
+        """
+        unit = np.asarray(unit, dtype=np.float64)
+        rows = np.atleast_2d(unit)
+        w, c_b = self._other_lobe(rows)
+        c_f = _lobe_mean_cosine(self._forward, self.parameters[0].values_from_unit(rows[:, 0]))
+        z = rows.copy()
+        z[:, 0] = w * c_f + (1.0 - w) * c_b
+        return z.reshape(unit.shape)
+
+    def unit_from_appearance(self, z) -> np.ndarray:
+        """Appearance coordinates -> unit-box points; NaN rows where there is none.
+
+        The forward lobe's C-bar that gives the row's C-bar with its other
+        coordinates, ``(C-bar - (1 - w) C_b) / w``, inverted (vMF: Newton on the
+        Langevin function). Rows with C-bar < 0 (infeasible, Sec. 4.1) or whose
+        forward lobe would leave its bounds are NaN.
+        """
+        z = np.asarray(z, dtype=np.float64)
+        rows = np.atleast_2d(z)
+        w, c_b = self._other_lobe(rows)
+        c_f = (rows[:, 0] - (1.0 - w) * c_b) / w
+        lo, hi = self._forward_mean_cosine_range()
+        ok = (rows[:, 0] >= 0.0) & (c_f >= lo) & (c_f <= hi) & np.all(np.isfinite(rows), axis=1)
+        c_f = np.clip(np.where(ok, c_f, 0.5 * (lo + hi)), lo, hi)
+        value = c_f if self._forward == "hg" else vmf_kappa_from_mean_cosine(c_f)
+        unit = rows.copy()
+        unit[:, 0] = self.parameters[0].unit_from_values(value)
+        unit[~ok] = np.nan
+        return unit.reshape(z.shape)
 
     def centre(self) -> np.ndarray:
         """A feasible interior starting point (the middle of every mapped interval)."""
