@@ -186,7 +186,8 @@ def _profile_steps(family: Family, x, coords: "_Coordinates | None" = None) -> n
     return steps
 
 
-def _profile_optimum(log_l, x0, step, iterations: int, points: int, lo=1e-6, hi=1 - 1e-6) -> np.ndarray:
+def _profile_optimum(log_l, x0, step, iterations: int, points: int, lo=1e-6, hi=1 - 1e-6,
+                     feasible: Callable[[np.ndarray], bool] | None = None) -> np.ndarray:
     """Coordinate-wise polish of a maximum of ``log_l`` by symmetric least-squares parabolas.
 
     Along each axis in turn: ``points`` renders evenly over +-``step`` about the
@@ -196,7 +197,8 @@ def _profile_optimum(log_l, x0, step, iterations: int, points: int, lo=1e-6, hi=
     when the values are monotone across the stencil: the maximum is further on). The log-likelihood of one render realisation is
     only piecewise smooth and, near g = 0.9, strongly skewed: a parabola through
     a symmetric stencil averages over its steps, where a local optimiser stops
-    on them or a wide response surface is pulled by the skew.
+    on them or a wide response surface is pulled by the skew. A vertex where
+    ``feasible`` says there is no phase function is not moved to.
     """
     x = np.array(x0, dtype=float)
     step = np.array(step, dtype=float)
@@ -212,8 +214,11 @@ def _profile_optimum(log_l, x0, step, iterations: int, points: int, lo=1e-6, hi=
             if ok.sum() < 3:
                 continue
             c = np.polyfit(t[ok], y[ok], 2)
-            if c[0] < 0 and abs(-c[1] / (2 * c[0])) <= step[i]:
-                x[i] = float(np.clip(x[i] - c[1] / (2 * c[0]), lo[i], hi[i]))
+            vertex = x.copy()
+            if c[0] < 0:
+                vertex[i] = float(np.clip(x[i] - c[1] / (2 * c[0]), lo[i], hi[i]))
+            if c[0] < 0 and abs(-c[1] / (2 * c[0])) <= step[i] and (feasible is None or feasible(vertex)):
+                x = vertex
                 step[i] *= 0.5
             else:
                 best = int(np.argmax(np.where(ok, y, -np.inf)))
@@ -518,9 +523,12 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
     # 0. the optimum in MC_REALISATIONS independent render realisations (realisation 0 is the
     # design's), from the fit's optimum, which was found with fewer photons
     seeds = [settings.seed + 7919 * k for k in range(MC_REALISATIONS)]
+    def feasible(z) -> bool:
+        return not np.isnan(to_unit(z)[0])
+
     first = _refine_optimum(log_l_z, coords.from_unit(x0), REFINE_EVALUATIONS + 5 * dim, 0.02, z_lo, z_hi)
     steps = _profile_steps(family, first, coords)
-    optima = [_profile_optimum(log_l_z, first, steps, PROFILE_ITERATIONS, PROFILE_POINTS, z_lo, z_hi)]
+    optima = [_profile_optimum(log_l_z, first, steps, PROFILE_ITERATIONS, PROFILE_POINTS, z_lo, z_hi, feasible)]
     rng = np.random.default_rng(seed)
     for k, seed_k in enumerate(seeds[1:], start=1):
         if progress is not None:
@@ -529,8 +537,11 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
         # surface it ends near where it starts, and a common start would shrink the scatter
         spread = REALISATION_START_SPREAD * steps / PROFILE_STEP
         start = np.clip(optima[0] + spread * rng.normal(size=dim), z_lo, z_hi)
-        optima.append(_profile_optimum(lambda x, s=seed_k: log_l_z(x, s), start, steps,
-                                       PROFILE_ITERATIONS, PROFILE_POINTS, z_lo, z_hi))
+        if not feasible(start):  # off the family (past a bound of the forward lobe): mirrored
+            start = np.clip(2.0 * optima[0] - start, z_lo, z_hi)
+        optimum = _profile_optimum(lambda x, s=seed_k: log_l_z(x, s), start if feasible(start) else optima[0],
+                                   steps, PROFILE_ITERATIONS, PROFILE_POINTS, z_lo, z_hi, feasible)
+        optima.append(optimum if feasible(optimum) else optima[0])
     optima_z = np.array(optima)
     centre, mc_cov = _forward_model_error(optima_z)
     mc_sigma = np.sqrt(np.diag(mc_cov))
