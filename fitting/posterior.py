@@ -15,13 +15,14 @@ family's log-likelihood around the optimum):
    independent render realisations (seeds; realisation 0 is the design's)
    by a coordinate-wise polish with least-squares parabolas through
    symmetric stencils (``_profile_optimum``: ``PROFILE_POINTS`` renders over
-   +-``PROFILE_STEP`` in the unit box and in C-bar, halving,
-   ``PROFILE_ITERATIONS`` passes), the first
+   +-``PROFILE_STEP`` in the coordinate and in C-bar, halving at a vertex,
+   widening while monotone, ``PROFILE_ITERATIONS`` passes) in the sampler's
+   coordinates (chosen first: step 1), the first
    after a short BOBYQA run from the fit's optimum, the others from random
    points about the first (``REALISATION_START_SPREAD``: a common start
    would shrink the scatter);
-1. **coordinates and design**: at the optimum (unit-box coordinates of
-   ``fitting.optimise``) the log-likelihood's Hessian is measured by finite
+1. **coordinates and design**: before step 0, at the fit's optimum (unit-box
+   coordinates of ``fitting.optimise``) the log-likelihood's Hessian is measured by finite
    differences (``CURVATURE_STEP``; ``2 d + d (d - 1) / 2`` renders). The
    sampler's coordinates are the unit box's or the *appearance coordinates*
    (C-bar in place of the forward lobe's coordinate,
@@ -194,11 +195,12 @@ def _profile_optimum(log_l, x0, step, iterations: int, points: int, lo=1e-6, hi=
     current point, a least-squares parabola through them, and a move to its
     vertex when it is a maximum within the stencil (then the step halves), else
     to the best stencil point (and the step doubles, up to ``PROFILE_STEP_MAX``,
-    when the values are monotone across the stencil: the maximum is further on). The log-likelihood of one render realisation is
-    only piecewise smooth and, near g = 0.9, strongly skewed: a parabola through
-    a symmetric stencil averages over its steps, where a local optimiser stops
-    on them or a wide response surface is pulled by the skew. A vertex where
-    ``feasible`` says there is no phase function is not moved to.
+    when the values are monotone across the stencil: the maximum is further
+    on). The log-likelihood of one render realisation is only piecewise smooth
+    and, near g = 0.9, strongly skewed: a parabola through a symmetric stencil
+    averages over its steps, where a local optimiser stops on them or a wide
+    response surface is pulled by the skew. A vertex where ``feasible`` says
+    there is no phase function is not moved to.
     """
     x = np.array(x0, dtype=float)
     step = np.array(step, dtype=float)
