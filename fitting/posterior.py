@@ -405,7 +405,7 @@ def _appearance_coordinates(family: Family) -> _Coordinates:
     within [0, the forward lobe's largest], the others within the unit box."""
     dim = family.dimension
     lo, hi = np.full(dim, 1e-6), np.full(dim, 1 - 1e-6)
-    lo[0], hi[0] = 0.0, family.appearance_from_unit(np.r_[1 - 1e-9, np.full(dim - 1, 0.5)])[0]
+    lo[0], hi[0] = 0.0, family.forward_mean_cosine_range()[1]
     return _Coordinates(["mean_cosine"] + family.names[1:], lo, hi, family.unit_from_appearance,
                         family.appearance_from_unit)
 

@@ -208,7 +208,8 @@ class Family:
         c_b = _lobe_mean_cosine(self._second, self.parameters[1].values_from_unit(unit[:, 1]))
         return self.parameters[2].values_from_unit(unit[:, 2]), c_b
 
-    def _forward_mean_cosine_range(self) -> tuple[float, float]:
+    def forward_mean_cosine_range(self) -> tuple[float, float]:
+        """C-bar of the forward lobe at its parameter's bounds (the family's C-bar lies below the top)."""
         p = self.parameters[0]
         lo, hi = _lobe_mean_cosine(self._forward, [p.lo, p.hi])
         return float(lo), float(hi)
@@ -240,7 +241,7 @@ class Family:
         rows = np.atleast_2d(z)
         w, c_b = self._other_lobe(rows)
         c_f = (rows[:, 0] - (1.0 - w) * c_b) / w
-        lo, hi = self._forward_mean_cosine_range()
+        lo, hi = self.forward_mean_cosine_range()
         ok = (rows[:, 0] >= 0.0) & (c_f >= lo) & (c_f <= hi) & np.all(np.isfinite(rows), axis=1)
         c_f = np.clip(np.where(ok, c_f, 0.5 * (lo + hi)), lo, hi)
         value = c_f if self._forward == "hg" else vmf_kappa_from_mean_cosine(c_f)
