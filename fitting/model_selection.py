@@ -28,14 +28,27 @@ one 16x render per family. (Refined before the polish, the pre-polish ranking's
 close families were refined for nothing: the polish's gain, 2,000-5,000 in
 log L on the soap benchmark truth, separated them anyway; 11 s of 79.)
 
+Every two-component family holds its forward lobe alone at ``w = 1`` (``Family.nested_lobe``),
+so its maximum likelihood is at least the lobe's. The single lobes' global stages run first and a
+two-component family's starts at its lobe's optimum (the first point of CRS2's population,
+``Family.values_at_nested``), and a family whose search still ends below its lobe is reported
+at the lobe's optimum (:func:`_nested_floor`). Measured on the 256 x 256 soap benchmark truth
+(``hg:0.5``) before both: the global searches of ``hg+hg`` and ``vmf+vmf`` ended on their bounds
+(w 0.5, g 0.98 / kappa 150), ``hg+hg`` was reported 95,800 and ``vmf+iso`` 7,170,000 in BIC behind
+the ``hg`` they contain, and ``vmf+vmf``, started at ``vmf``'s optimum, turned out the closest rival
+of the other kind (0.81 ``vmf:2.57`` + 0.19 ``vmf:-0.07``, 360 in log L behind ``hg`` polished).
+
 The local stages are a race (:func:`_race`): every family's global stage runs first and its optimum
-is verified with 4x the photons; then the local stages run best first, and a family whose global
-optimum trails the best refined one by more than twice the largest gain any local stage made
-(plus four standard errors), after three were refined, is not refined: it cannot win, and its
-local stage was a third of an all-families fit's time. Measured on the 256 x 256 soap benchmark
-truth (``hg:0.5``): local gains 2,000-19,000 in log L; vmf+hg trailed by 660,000 and was not
-refined (8 s saved of 79); hg+hg and vmf+vmf trailed by 93,000 and 59,000 but their
-verification renders are so noisy (standard errors up to 65,000) that they were.
+is verified with 4x the photons; then the local stages run best first. A two-component family
+whose global optimum is its lobe alone (second share under ``COLLAPSED_SHARE``: its search found
+no mixture better) is not refined: its local stage would refine the lobe, which the lobe's own
+does, and it is reported at the lobe's optimum. A family whose global optimum trails the best
+refined one by more than twice the largest gain any local stage made (plus four standard errors),
+after three were refined, is not refined either: it cannot win. Where only the four standard
+errors keep it in and half of them would not, its optimum is verified again with 4x the photons
+first (a bad fit's verification is noisy: its residuals are large). Measured on the soap truth:
+four of the six two-component families (``vmf+iso``, ``hg+hg``, ``vmf+hg``, ``hg+vmf``) collapsed
+onto their lobes and were not refined (14 s saved of 140, one run).
 
 The winner's shape class must agree with the contours': a winner with a
 forward vMF lobe predicts "apple", an HG-forward winner "teardrop"; a
@@ -61,7 +74,7 @@ from fitting.optimise import (POLISH_TARGET_SHARE, FitResult, FitSettings, conti
                               polish_fit, refine_verification)
 
 __all__ = ["FitReport", "fit_families", "DISTINGUISHABLE_BIC", "REFINE_ROUNDS", "RACE_MIN_REFINED",
-           "RACE_GAIN_FACTOR"]
+           "RACE_GAIN_FACTOR", "COLLAPSED_SHARE"]
 
 #: BIC difference above which the data tell two families apart.
 DISTINGUISHABLE_BIC = 10.0
@@ -71,6 +84,9 @@ REFINE_ROUNDS = 1
 #: skipped, and the multiple of the largest local gain seen that a global optimum may trail by.
 RACE_MIN_REFINED = 3
 RACE_GAIN_FACTOR = 2.0
+#: A two-component family whose global optimum gives its second component at most this weight has
+#: collapsed onto its nested lobe; the race does not refine it (:func:`_race`).
+COLLAPSED_SHARE = 1e-3
 
 
 @dataclass
@@ -150,16 +166,21 @@ def fit_families(measurement: Measurement, names: list[str] | None = None, fit_m
     def stage_progress(name):
         return lambda info: progress({"family": name, **info}) if progress is not None else None
 
+    for name in names:
+        families[name] = family(name, fit_medium=fit_medium)
+    # single lobes first: a two-component family's global search starts at its lobe's optimum
+    order = sorted(names, key=lambda name: families[name].nested_lobe is not None)
     if len(names) <= RACE_MIN_REFINED:  # the race could skip none: no global verification renders
-        for name in names:
-            families[name] = fam = family(name, fit_medium=fit_medium)
-            results[name] = fit_family(measurement, fam, settings, progress=stage_progress(name), polish=False)
+        for name in order:
+            results[name] = fit_family(measurement, families[name], settings, progress=stage_progress(name),
+                                       polish=False, start=_nested_start(families, results, name))
     else:
         starts = {}
-        for name in names:
-            families[name] = fam = family(name, fit_medium=fit_medium)
-            starts[name] = global_fit(measurement, fam, settings, progress=stage_progress(name))
-        results = _race(measurement, families, starts, settings, stage_progress)
+        for name in order:
+            starts[name] = global_fit(measurement, families[name], settings, progress=stage_progress(name),
+                                      start=_nested_start(families, starts, name))
+        results = _race(measurement, families, {name: starts[name] for name in names}, settings,
+                        stage_progress)
     entries = _ranked(results, families, n_pixels)
     entries = _polish_contenders(measurement, families, results, entries, settings, n_pixels, progress)
     for _ in range(REFINE_ROUNDS):
@@ -186,6 +207,49 @@ def fit_families(measurement: Measurement, names: list[str] | None = None, fit_m
         timings={"total_seconds": time.perf_counter() - started,
                  **{e["family"]: e["seconds"] for e in entries}},
     )
+
+
+def _nested_start(families: dict, results: dict, name: str):
+    """Natural values of ``name`` at its nested lobe's result (``Family.values_at_nested``), or None."""
+    fam = families[name]
+    lobe = fam.nested_lobe
+    if lobe is None or lobe not in results:
+        return None
+    return fam.values_at_nested([results[lobe].parameters[n] for n in families[lobe].names])
+
+
+def _nested_floor(results: dict, families: dict) -> dict:
+    """``results`` with every two-component family at least as good as its nested lobe.
+
+    A two-component family holds its forward lobe alone at ``w = 1`` (``Family.nested_lobe``), so
+    its maximum log-likelihood is at least the lobe's. When its own search ended lower (a global
+    stage lost on noisy renders, a local stage the race skipped), its best known point is the
+    lobe's optimum: reported there, with the lobe's verified log-likelihood and error, its status
+    saying so (``"nested_floor"``). Its BIC is then the lobe's plus its extra parameters' penalty,
+    so it is never chosen over the lobe (:func:`_chosen`). Measured on the 256 x 256 soap benchmark
+    truth (``hg:0.5``) before this floor and the nested start of the global stage: ``hg+hg`` ended at
+    log L -102,800 and ``vmf+iso`` at -3,640,000 while ``hg`` and ``vmf`` reached -54,900 and
+    -62,600: dBIC 95,800 and 7,170,000 reported for families that contain the winner.
+    """
+    out = dict(results)
+    for name, own in results.items():
+        lobe = families[name].nested_lobe
+        if lobe is None or lobe not in results:
+            continue
+        collapsed = own.status.get("local", {}).get("collapsed", False)
+        if not collapsed and results[lobe].log_likelihood <= own.log_likelihood:
+            continue
+        at = results[lobe]
+        fam = families[name]
+        values = fam.values_at_nested([at.parameters[n] for n in families[lobe].names])
+        status = {**own.status, **{k: at.status[k] for k in ("verification_photons", "verification_seed",
+                                                               "entry_shift") if k in at.status},
+                  "nested_floor": {"lobe": lobe, "own_log_likelihood": own.log_likelihood,
+                                   "own_phase": own.phase}}
+        out[name] = replace(at, family=name, parameters={n: float(v) for n, v in zip(fam.names, values)},
+                            phase=fam.phase(values).to_spec(), nfev=own.nfev, seconds=own.seconds,
+                            success=own.success, status=status)
+    return out
 
 
 def _polish_contenders(measurement, families, results, entries, settings, n_pixels, progress) -> list[dict]:
@@ -327,11 +391,24 @@ def _race(measurement, families: dict, starts: dict, settings, stage_progress) -
     results, gains = {}, []
     for name in order:
         start = starts[name]
+        fam = families[name]
+        values = [start.parameters[n] for n in fam.names]
+        if fam.nested_lobe in starts and fam.second_share(values) <= COLLAPSED_SHARE:
+            message = (f"skipped: its global optimum is its nested lobe alone (second share "
+                       f"{fam.second_share(values):.1e}); reported at {fam.nested_lobe}'s optimum")
+            results[name] = replace(start, status={**start.status, "local": {
+                "code": 0, "message": message, "photons": 0, "skipped": True, "collapsed": True}})
+            continue
         if len(gains) >= RACE_MIN_REFINED:
             leader = max(results.values(), key=lambda r: r.log_likelihood)
+            allowance = RACE_GAIN_FACTOR * max(max(gains), 0.0)
             gap = leader.log_likelihood - start.log_likelihood
-            margin = RACE_GAIN_FACTOR * max(max(gains), 0.0) + 4.0 * math.hypot(
-                leader.log_likelihood_stderr, start.log_likelihood_stderr)
+            if allowance + 4.0 * math.hypot(leader.log_likelihood_stderr, 0.5 * start.log_likelihood_stderr) \
+                    < gap <= allowance + 4.0 * math.hypot(leader.log_likelihood_stderr, start.log_likelihood_stderr):
+                # only the verification's noise keeps it in: verify again with 4x the photons
+                start = refine_verification(measurement, families[name], start)
+                gap = leader.log_likelihood - start.log_likelihood
+            margin = allowance + 4.0 * math.hypot(leader.log_likelihood_stderr, start.log_likelihood_stderr)
             if gap > margin:
                 message = (f"skipped: the global optimum trails {leader.family} by {gap:.0f} in log L, more "
                            f"than {RACE_GAIN_FACTOR:g} x the largest local gain ({max(gains):.0f}) + 4 se")
@@ -347,7 +424,7 @@ def _race(measurement, families: dict, starts: dict, settings, stage_progress) -
 def _ranked(results: dict, families: dict, n_pixels: int) -> list[dict]:
     """Entries of :class:`FitReport.families`, best BIC first, with their differences to it."""
     entries = []
-    for name, result in results.items():
+    for name, result in _nested_floor(results, families).items():
         fam = families[name]
         k = fam.dimension + 1
         bic = -2.0 * result.log_likelihood + k * math.log(max(n_pixels, 2))
@@ -357,8 +434,16 @@ def _ranked(results: dict, families: dict, n_pixels: int) -> list[dict]:
     entries.sort(key=lambda e: e["bic"])
     for e in entries:
         e["delta_bic"] = e["bic"] - entries[0]["bic"]
-        e["delta_bic_stderr"] = 2.0 * math.hypot(e["log_likelihood_stderr"], entries[0]["log_likelihood_stderr"])
+        # two entries scored by one render (a family at its nested lobe's optimum) differ by no noise
+        same = _scored_by(e) == _scored_by(entries[0])
+        e["delta_bic_stderr"] = 0.0 if same else 2.0 * math.hypot(e["log_likelihood_stderr"],
+                                                                  entries[0]["log_likelihood_stderr"])
     return entries
+
+
+def _scored_by(entry: dict) -> str:
+    """The family whose verification render gave ``entry``'s log-likelihood (:func:`_nested_floor`)."""
+    return entry.get("status", {}).get("nested_floor", {}).get("lobe", entry["family"])
 
 
 def _too_close(entries: list[dict]) -> list[str]:

@@ -329,7 +329,8 @@ class ForwardModel:
 
 
 def fit_family(measurement: Measurement, family: Family, settings: FitSettings | None = None,
-               progress: Callable[[dict], None] | None = None, polish: bool = True) -> FitResult:
+               progress: Callable[[dict], None] | None = None, polish: bool = True,
+               start=None) -> FitResult:
     """Best fit of ``family`` to ``measurement`` (module docstring): :func:`global_fit`, then
     :func:`continue_fit`.
 
@@ -339,9 +340,11 @@ def fit_family(measurement: Measurement, family: Family, settings: FitSettings |
         Run stage 3 when the local stage's renders were too noisy for the data.
     progress : callable, optional
         Called after every render with ``{"stage", "nfev", "best_log_likelihood"}``.
+    start : array_like, optional
+        Natural parameter values in the global stage's first population (:func:`global_fit`).
     """
     settings = settings or FitSettings()
-    result = global_fit(measurement, family, settings, progress, verify=False)
+    result = global_fit(measurement, family, settings, progress, verify=False, start=start)
     return continue_fit(measurement, family, result, settings, progress, polish=polish)
 
 
@@ -357,12 +360,17 @@ def _result(family: Family, unit, success: bool, status: dict, nfev: int, second
 
 
 def global_fit(measurement: Measurement, family: Family, settings: FitSettings | None = None,
-               progress: Callable[[dict], None] | None = None, verify: bool = True) -> FitResult:
+               progress: Callable[[dict], None] | None = None, verify: bool = True,
+               start=None) -> FitResult:
     """Stage 1 alone: the global search (module docstring).
 
     With ``verify`` its optimum is scored on a fresh render of ``GLOBAL_VERIFY_PHOTONS_FACTOR`` x
     the photons (data variance as weights, as every verification), so that families can be
     compared before their local stages (``fitting.model_selection``); ``status["local"]`` is absent.
+    ``start`` (natural values; default the unit box's centre) is the first point of CRS2's
+    population, the others random: the search's optimum is no worse than it on the stage's
+    renders (``fitting.model_selection`` starts a two-component family at its nested lobe's
+    optimum, ``Family.values_at_nested``).
     """
     settings = settings or FitSettings()
     model = ForwardModel(measurement, family)
@@ -374,8 +382,8 @@ def global_fit(measurement: Measurement, family: Family, settings: FitSettings |
     glob.set_maxeval(int(settings.global_evaluations))
     glob.set_population(max(10 * (dim + 1) // 2, dim + 2))
     glob.set_local_optimizer(nlopt.opt(nlopt.LN_BOBYQA, dim))
-    x, code = _search(model, glob, np.full(dim, 0.5), settings.photons, settings.seed, "global", status,
-                      progress)
+    first = np.full(dim, 0.5) if start is None else family.to_unit(start)
+    x, code = _search(model, glob, first, settings.photons, settings.seed, "global", status, progress)
     result = _result(family, x, code > 0, status, model.renders, time.perf_counter() - started)
     if verify:
         result = verify_fit(model, result, GLOBAL_VERIFY_PHOTONS_FACTOR * settings.photons,

@@ -12,12 +12,16 @@ import fitting.model_selection as selection
 from acquisition.load import load_measurement
 from fitting.model_selection import DISTINGUISHABLE_BIC, FitReport, fit_families
 from fitting.optimise import FitResult, FitSettings
+from renderer.phase.families import family
 
 SAMPLES = Path(__file__).resolve().parents[1] / "samples"
 
 
-def _fake_result(name: str, log_likelihood: float, stderr: float) -> FitResult:
-    return FitResult(family=name, parameters={}, phase="iso", mean_cosine=0.0, D_C=0.0, C2=0.0,
+def _fake_result(name: str, log_likelihood: float, stderr: float, values=None) -> FitResult:
+    fam = family(name)
+    values = fam.centre() if values is None else values
+    return FitResult(family=name, parameters=dict(zip(fam.names, map(float, values))),
+                     phase=fam.phase(values).to_spec(), mean_cosine=0.0, D_C=0.0, C2=0.0,
                      log_likelihood=log_likelihood, chi2_per_pixel=1.0, scale=1.0, nfev=1, success=True,
                      status={"verification_photons": 1000, "verification_seed": 1}, seconds=0.0,
                      log_likelihood_stderr=stderr)
@@ -27,10 +31,11 @@ def _fake_result(name: str, log_likelihood: float, stderr: float) -> FitResult:
 def stand_in_fits(monkeypatch):
     """fit_family and refine_verification replaced: log-likelihoods from a table; refining
     moves a family to its `refined` value with a quarter of the error."""
-    table = {"hg": (-1000.0, 5.0, -1000.0), "vmf": (-1010.0, 5.0, -1030.0), "hg+iso": (-5000.0, 5.0, None)}
+    table = {"hg": (-1000.0, 5.0, -1000.0), "vmf": (-1010.0, 5.0, -1030.0), "hg+iso": (-5000.0, 5.0, None),
+             "vmf+iso": (-5000.0, 5.0, None)}
     refined, polished = [], []
 
-    def fit_family(measurement, fam, settings=None, progress=None, polish=True):
+    def fit_family(measurement, fam, settings=None, progress=None, polish=True, start=None):
         assert not polish  # only the winner is polished, after the ranking
         value, stderr, _ = table[fam.name]
         return _fake_result(fam.name, value, stderr)
@@ -60,14 +65,22 @@ def test_only_the_winner_and_families_too_close_to_call_are_verified_again(stand
     by_name = {e["family"]: e for e in report.families}
     assert by_name["vmf"]["delta_bic"] == pytest.approx(60.0)
     assert by_name["vmf"]["delta_bic_stderr"] == pytest.approx(2 * math.hypot(2.5, 2.5))
-    assert report.indistinguishable == []
+    # hg+iso's own fit (-5000) is below hg's, which it holds at w = 1: reported there, its BIC hg's
+    # plus one parameter's penalty (log n = 9.1 for the sample's 9,189 pixels) with no noise between
+    # the two (one render): under 10, the data cannot tell it from hg
+    iso = by_name["hg+iso"]
+    assert iso["status"]["nested_floor"]["own_log_likelihood"] == -5000.0
+    assert iso["log_likelihood"] == by_name["hg"]["log_likelihood"]
+    assert iso["delta_bic"] == pytest.approx(math.log(int(measurement.valid.sum())))
+    assert iso["delta_bic_stderr"] == 0.0
+    assert report.indistinguishable == ["hg+iso"]
     assert report.best["family"] == "hg"
     assert FitReport.from_json(report.to_json()) == report
 
 
 def test_a_clear_winner_costs_no_second_verification(stand_in_fits):
     measurement = load_measurement(SAMPLES / "soap_hg.dng")
-    report = fit_families(measurement, ["hg", "hg+iso"])
+    report = fit_families(measurement, ["hg", "vmf+iso"])  # vmf+iso's nested lobe is not fitted
     refined, polished = stand_in_fits
     assert refined == [] and polished == ["hg"]
     assert report.families[1]["delta_bic"] > DISTINGUISHABLE_BIC + 2 * report.families[1]["delta_bic_stderr"]
@@ -93,11 +106,11 @@ def test_the_race_skips_the_local_stage_of_a_family_that_cannot_win(monkeypatch)
              "vmf+iso": (-1300.0, -1250.0), "hg+hg": (-5000.0, None)}
     refined = []
 
-    def global_fit(measurement, fam, settings=None, progress=None, verify=True):
+    def global_fit(measurement, fam, settings=None, progress=None, verify=True, start=None):
         assert verify
         return _fake_result(fam.name, table[fam.name][0], 5.0)
 
-    def continue_fit(measurement, fam, result, settings=None, progress=None, polish=True):
+    def continue_fit(measurement, fam, result, settings=None, progress=None, polish=True, start=None):
         assert not polish
         refined.append(fam.name)
         return replace(result, log_likelihood=table[fam.name][1])
@@ -109,11 +122,81 @@ def test_the_race_skips_the_local_stage_of_a_family_that_cannot_win(monkeypatch)
     report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), list(table))
     assert refined == ["hg", "vmf", "hg+iso", "vmf+iso"]  # best global optimum first
     by_name = {e["family"]: e for e in report.families}
-    assert by_name["hg+hg"]["log_likelihood"] == -5000.0
     assert by_name["hg+hg"]["status"]["local"]["message"].startswith("skipped")
     assert report.not_refined == ["hg+hg"]
     assert report.best["family"] == "hg"
-    assert [e["family"] for e in report.families] == ["hg", "vmf", "hg+iso", "vmf+iso", "hg+hg"]
+    # every two-component family ended below the lobe it holds at w = 1 and is reported there: its
+    # BIC the lobe's plus its extra parameters' penalty (log n each)
+    assert by_name["hg+hg"]["status"]["nested_floor"]["own_log_likelihood"] == -5000.0
+    assert by_name["hg+hg"]["log_likelihood"] == -900.0
+    assert by_name["vmf+iso"]["log_likelihood"] == -950.0
+    assert [e["family"] for e in report.families] == ["hg", "hg+iso", "hg+hg", "vmf", "vmf+iso"]
+
+
+def test_the_race_does_not_refine_a_family_whose_global_optimum_is_its_nested_lobe_alone(monkeypatch):
+    # hg+vmf's global search ended at w = 1 (its CRS2 population starts at hg's optimum and found no
+    # mixture better): its local stage would refine hg, which hg's own does; it is reported at
+    # hg's refined optimum even though its global verification (-990, noise) was above it
+    table = {"hg": (-1000.0, -950.0), "vmf": (-1100.0, -1050.0), "hg+iso": (-1080.0, -1000.0),
+             "vmf+iso": (-1050.0, -1040.0), "hg+vmf": (-990.0, None)}
+    refined, starts = [], {}
+
+    def global_fit(measurement, fam, settings=None, progress=None, verify=True, start=None):
+        starts[fam.name] = start
+        values = fam.values_at_nested([0.5]) if fam.name == "hg+vmf" else None
+        return _fake_result(fam.name, table[fam.name][0], 5.0, values)
+
+    def continue_fit(measurement, fam, result, settings=None, progress=None, polish=True):
+        refined.append(fam.name)
+        return replace(result, log_likelihood=table[fam.name][1])
+
+    monkeypatch.setattr(selection, "global_fit", global_fit)
+    monkeypatch.setattr(selection, "continue_fit", continue_fit)
+    monkeypatch.setattr(selection, "polish_fit", lambda measurement, fam, result, settings=None, progress=None: result)
+    monkeypatch.setattr(selection, "refine_verification", lambda measurement, fam, result, factor=4: result)
+    report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), list(table))
+    assert "hg+vmf" not in refined and sorted(refined) == ["hg", "hg+iso", "vmf", "vmf+iso"]
+    # the single lobes' global stages ran first, and each two-component family started at its lobe's optimum
+    assert starts["hg"] is None and starts["vmf"] is None
+    hg_values = [report.families[0]["parameters"]["g"]]
+    assert starts["hg+vmf"] == pytest.approx(family("hg+vmf").values_at_nested(hg_values))
+    assert starts["vmf+iso"] == pytest.approx(family("vmf+iso").values_at_nested([family("vmf").centre()[0]]))
+    by_name = {e["family"]: e for e in report.families}
+    assert by_name["hg+vmf"]["status"]["local"]["collapsed"]
+    assert by_name["hg+vmf"]["log_likelihood"] == -950.0
+    assert by_name["hg+vmf"]["parameters"]["w"] == 1.0
+    assert report.best["family"] == "hg"
+
+
+def test_the_race_verifies_again_a_family_only_its_verification_noise_keeps_in(monkeypatch):
+    # hg+hg trails the best refined family (-900) by 3,100 with a verification error of 600 (a bad
+    # fit's error is large): beyond 2 x the largest gain (200) + 4 se = 2,800, skipped outright;
+    # vmf+vmf trails by as much with an error of 700 (margin 3,200), but with half that error it
+    # would not be in (1,800): verified again (the stand-in halves its error), then skipped
+    table = {"hg": (-1000.0, -900.0), "vmf": (-1100.0, -950.0), "hg+iso": (-1200.0, -1000.0),
+             "hg+hg": (-4000.0, None), "vmf+vmf": (-4000.0, None)}
+    errors = {"hg+hg": 600.0, "vmf+vmf": 700.0}
+    refined, verified_again = [], []
+
+    def global_fit(measurement, fam, settings=None, progress=None, verify=True, start=None):
+        return _fake_result(fam.name, table[fam.name][0], errors.get(fam.name, 5.0))
+
+    def continue_fit(measurement, fam, result, settings=None, progress=None, polish=True):
+        refined.append(fam.name)
+        return replace(result, log_likelihood=table[fam.name][1], log_likelihood_stderr=5.0)
+
+    def refine_verification(measurement, fam, result, factor=4):
+        verified_again.append(fam.name)
+        return replace(result, log_likelihood_stderr=result.log_likelihood_stderr / 2)
+
+    monkeypatch.setattr(selection, "global_fit", global_fit)
+    monkeypatch.setattr(selection, "continue_fit", continue_fit)
+    monkeypatch.setattr(selection, "polish_fit", lambda measurement, fam, result, settings=None, progress=None: result)
+    monkeypatch.setattr(selection, "refine_verification", refine_verification)
+    report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), list(table))
+    assert sorted(refined) == ["hg", "hg+iso", "vmf"]
+    assert verified_again == ["vmf+vmf"]
+    assert sorted(report.not_refined) == ["hg+hg", "vmf+vmf"]
 
 
 def test_a_winner_whose_renders_stay_noisier_than_the_data_is_flagged(stand_in_fits, monkeypatch):
@@ -180,7 +263,7 @@ def test_a_rival_of_the_other_forward_kind_the_winners_polish_could_have_beaten_
              "hg+iso": (-1060.0, -600.0), "hg+hg": (-6000.0, -5000.0)}
     polished = []
 
-    def fit_family(measurement, fam, settings=None, progress=None, polish=True):
+    def fit_family(measurement, fam, settings=None, progress=None, polish=True, start=None):
         return _fake_result(fam.name, table[fam.name][0], 1.0)
 
     def polish_fit(measurement, fam, result, settings=None, progress=None):
@@ -190,7 +273,7 @@ def test_a_rival_of_the_other_forward_kind_the_winners_polish_could_have_beaten_
     monkeypatch.setattr(selection, "fit_family", fit_family)
     monkeypatch.setattr(selection, "polish_fit", polish_fit)
     # five families: the race's path (global optima 1,000 below the local ones: none is skipped)
-    monkeypatch.setattr(selection, "global_fit", lambda measurement, fam, settings=None, progress=None:
+    monkeypatch.setattr(selection, "global_fit", lambda measurement, fam, settings=None, progress=None, start=None:
                         _fake_result(fam.name, table[fam.name][0] - 1000.0, 1.0))
     monkeypatch.setattr(selection, "continue_fit", lambda measurement, fam, result, settings=None,
                         progress=None, polish=True: replace(result, log_likelihood=table[fam.name][0]))
@@ -218,7 +301,7 @@ def test_a_winner_the_refinement_puts_first_is_polished_even_when_its_kind_was_p
     table = {"hg+hg": (-1000.0, -900.0, -950.0), "hg+vmf": (-1010.0, -800.0, -800.0)}
     polished = []
 
-    def fit_family(measurement, fam, settings=None, progress=None, polish=True):
+    def fit_family(measurement, fam, settings=None, progress=None, polish=True, start=None):
         return _fake_result(fam.name, table[fam.name][0], 100.0)
 
     def polish_fit(measurement, fam, result, settings=None, progress=None):
@@ -246,7 +329,7 @@ def test_the_simplest_family_of_the_leaders_kind_wins_when_the_data_cannot_tell_
     table = {"hg": -10_000.0, "hg+iso": -10_000.0 + lead, "vmf": -50_000.0}
     polished = []
 
-    def fit_family(measurement, fam, settings=None, progress=None, polish=True):
+    def fit_family(measurement, fam, settings=None, progress=None, polish=True, start=None):
         return _fake_result(fam.name, table[fam.name], 300.0)
 
     def polish_fit(measurement, fam, result, settings=None, progress=None):
@@ -272,7 +355,7 @@ def test_a_larger_family_of_the_winners_kind_trailing_within_the_noise_is_not_re
 
     table = {"hg": -1000.0, "hg+iso": -1004.5, "vmf": -1010.0}
     refined = []
-    monkeypatch.setattr(ms, "fit_family", lambda measurement, fam, settings=None, progress=None, polish=True:
+    monkeypatch.setattr(ms, "fit_family", lambda measurement, fam, settings=None, progress=None, polish=True, start=None:
                         _fake_result(fam.name, table[fam.name], 5.0))
     monkeypatch.setattr(ms, "refine_verification", lambda measurement, fam, result, factor=4:
                         refined.append(fam.name) or result)
@@ -282,3 +365,25 @@ def test_a_larger_family_of_the_winners_kind_trailing_within_the_noise_is_not_re
         assert report.best["family"] == "hg"
         assert sorted(refined) == expected
         assert "hg+iso" in report.indistinguishable
+
+
+def test_the_global_search_renders_its_start_first(monkeypatch):
+    # CRS2's first population point is the start (NLopt's crs.c); a two-component family's is its
+    # nested lobe's optimum (w = 1, up to the unit box's 1e-6 clip), so its global optimum is no worse
+    import numpy as np
+    from fitting import optimise
+
+    seen = []
+    original = optimise.ForwardModel.render
+
+    def render(self, values, photons, seed):
+        seen.append(np.array(values, dtype=float))
+        return original(self, values, photons, seed)
+
+    monkeypatch.setattr(optimise.ForwardModel, "render", render)
+    fam = family("hg+iso")
+    start = fam.values_at_nested([0.5])
+    optimise.global_fit(load_measurement(SAMPLES / "soap_hg.dng"), fam,
+                        FitSettings(photons=2_000, global_evaluations=2), verify=False, start=start)
+    assert len(seen) == 2
+    np.testing.assert_allclose(seen[0], start, atol=1e-5)

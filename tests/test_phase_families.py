@@ -66,6 +66,28 @@ def test_a_single_lobe_is_nested_in_the_two_component_families_of_its_kind():
                                    rtol=1e-12)
 
 
+
+@pytest.mark.parametrize("fit_medium", [False, True])
+def test_values_at_the_nested_lobe_give_the_lobes_phase_function_and_medium(fit_medium):
+    cos = np.linspace(-1.0, 1.0, 41)
+    medium = [2.0, 0.03] if fit_medium else []
+    for name, fam in FAMILIES.items():
+        fam = fam.with_medium(fit_medium)
+        if fam.nested_lobe is None:
+            assert fam.second_share(fam.centre()) == 0.0
+            with pytest.raises(FamilyError, match="nests no other family"):
+                fam.values_at_nested([0.5, *medium])
+            continue
+        lobe = family(fam.nested_lobe, fit_medium=fit_medium)
+        lobe_values = [0.6 if fam.nested_lobe == "hg" else 8.0, *medium]
+        values = fam.values_at_nested(lobe_values)
+        assert fam.second_share(values) == 0.0 and fam.nested_lobe == name.split("+")[0]
+        np.testing.assert_allclose(fam.phase(values).pdf(cos), lobe.phase(lobe_values).pdf(cos), rtol=1e-12)
+        assert fam.medium(values) == lobe.medium(lobe_values)
+        # a point on the unit box's edge, as the optimiser sees it
+        np.testing.assert_allclose(fam.from_unit(fam.to_unit(values)), values, rtol=1e-6, atol=1e-6)
+
+
 @pytest.mark.parametrize("name", list(FAMILIES))
 @pytest.mark.parametrize("fit_medium", [False, True])
 def test_appearance_coordinates_hold_the_mean_cosine_and_round_trip(name, fit_medium, rng):

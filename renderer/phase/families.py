@@ -250,6 +250,34 @@ class Family:
         unit[~ok] = np.nan
         return unit.reshape(z.shape)
 
+    @property
+    def nested_lobe(self) -> str | None:
+        """The single-lobe family this one holds at ``w = 1`` (its forward lobe's); None for a lobe.
+
+        Every two-component family holds its forward lobe alone at the upper bound of ``w``, so its
+        maximum likelihood is at least the lobe's (``fitting.model_selection`` relies on it).
+        """
+        return None if self._second is None else self._forward
+
+    def second_share(self, values) -> float:
+        """The weight of the second component, ``1 - w`` (0 for a single lobe)."""
+        if self._second is None:
+            return 0.0
+        return 1.0 - self._values(values)[1 if self._second == "iso" else 2]
+
+    def values_at_nested(self, lobe_values) -> np.ndarray:
+        """This family's natural values for the phase function of its nested lobe at ``lobe_values``.
+
+        ``lobe_values`` are the lobe family's (its parameter, then the medium's when fitted); the
+        result has ``w = 1`` and the other lobe's parameter at its centre (it carries no weight).
+        """
+        if self._second is None:
+            raise FamilyError(f"family {self.name!r} is a single lobe: it nests no other family")
+        lobe = FAMILIES[self._forward].with_medium(self.fit_medium)
+        v = lobe._values(lobe_values)
+        middle = [] if self._second == "iso" else [float(self.centre()[1])]
+        return np.array([v[0], *middle, self.parameters[len(middle) + 1].hi, *v[1:]], dtype=float)
+
     def centre(self) -> np.ndarray:
         """A feasible interior starting point (the middle of every mapped interval)."""
         return self.from_unbounded(np.zeros(self.dimension))
