@@ -14,7 +14,8 @@ three stages with a growing photon budget:
 3. **polish** (``polish=True``, and for the winner of ``fitting.model_selection``):
    when a render at the local optimum is noisier than the data (its
    variance over ``POLISH_NOISE_SHARE`` = 2 times the data's), the local
-   search again from there with the photons that make it quiet enough: a
+   search again from there (at most ``POLISH_EVALUATIONS_FACTOR`` x BOBYQA's 2 d + 1
+   interpolation points) with the photons that make it quiet enough: a
    render's variance falls as 1 / photons, so the share measured at the local
    optimum says how many (``POLISH_TARGET_SHARE``, :func:`polish_photons`;
    at most ``POLISH_MAX_PHOTONS_FACTOR`` x ``FitSettings.photons``; the
@@ -196,6 +197,14 @@ POLISH_TARGET_SHARE = 2.0
 POLISH_MARGIN = 1.25
 POLISH_PROBES = 2
 POLISH_MAX_PHOTONS_FACTOR = 256
+#: The polish's renders: at most this many times BOBYQA's interpolation set (2 d + 1 points for d
+#: parameters), and at most ``FitSettings.local_evaluations``. It starts within the render noise's
+#: displacement of the data's optimum, and its renders cost 8-160x the local stage's: measured from
+#: one local optimum each at the default budget (the bundled samples), 2 x the set against 40
+#: renders: wax_hg C-bar / D_C errors 0.0001 / 0.0014 in 54 s against 0.0005 / 0.0066 in 118 s, the
+#: two-lobe wax_mix 0.0038 / 0.038 in 147 s against 0.0040 / 0.041 in 276 s; all families on the
+#: 256 x 256 soap benchmark truth: the winner hg's polish g 0.4986 in 9.5 s against 0.4985 in 18 s.
+POLISH_EVALUATIONS_FACTOR = 2
 #: Photons of the verification render, in multiples of ``FitSettings.photons``.
 VERIFY_PHOTONS_FACTOR = 16
 #: :func:`global_fit`'s verification: photons (multiples of ``FitSettings.photons``) and seed offset
@@ -487,7 +496,7 @@ def _polish(model: ForwardModel, result: FitResult, settings: FitSettings, progr
         share = model.render_noise_share(render, like.scale)
     status["polish_share"] = share
     polish = nlopt.opt(nlopt.LN_BOBYQA, family.dimension)
-    polish.set_maxeval(int(settings.local_evaluations))
+    polish.set_maxeval(min(int(settings.local_evaluations), POLISH_EVALUATIONS_FACTOR * (2 * family.dimension + 1)))
     polish.set_xtol_rel(settings.xtol_rel)
     polish.set_initial_step(np.full(family.dimension, 0.02))
     x, code = _search(model, polish, family.to_unit(values), photons, settings.seed + 500, "polish", status,
