@@ -48,7 +48,8 @@ after three were refined, is not refined either: it cannot win. Where only the f
 errors keep it in and half of them would not, its optimum is verified again with 4x the photons
 first (a bad fit's verification is noisy: its residuals are large). Measured on the soap truth:
 four of the six two-component families (``vmf+iso``, ``hg+hg``, ``vmf+hg``, ``hg+vmf``) collapsed
-onto their lobes and were not refined (14 s saved of 140, one run).
+onto their lobes; refined, their local stages had taken 27 s of a 171 s run and all four
+ended below their lobes' fits.
 
 The winner's shape class must agree with the contours': a winner with a
 forward vMF lobe predicts "apple", an HG-forward winner "teardrop"; a
