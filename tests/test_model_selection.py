@@ -27,6 +27,16 @@ def _fake_result(name: str, log_likelihood: float, stderr: float, values=None) -
                      log_likelihood_stderr=stderr)
 
 
+def _run_race(monkeypatch, names, global_fit, continue_fit, refine_verification=None) -> FitReport:
+    """fit_families over ``names`` with the race's stages replaced by stand-ins (no polish)."""
+    monkeypatch.setattr(selection, "global_fit", global_fit)
+    monkeypatch.setattr(selection, "continue_fit", continue_fit)
+    monkeypatch.setattr(selection, "polish_fit", lambda measurement, fam, result, settings=None, progress=None: result)
+    monkeypatch.setattr(selection, "refine_verification",
+                        refine_verification or (lambda measurement, fam, result, factor=4: result))
+    return fit_families(load_measurement(SAMPLES / "soap_hg.dng"), list(names))
+
+
 @pytest.fixture
 def stand_in_fits(monkeypatch):
     """fit_family and refine_verification replaced: log-likelihoods from a table; refining
@@ -115,11 +125,7 @@ def test_the_race_skips_the_local_stage_of_a_family_that_cannot_win(monkeypatch)
         refined.append(fam.name)
         return replace(result, log_likelihood=table[fam.name][1])
 
-    monkeypatch.setattr(selection, "global_fit", global_fit)
-    monkeypatch.setattr(selection, "continue_fit", continue_fit)
-    monkeypatch.setattr(selection, "polish_fit", lambda measurement, fam, result, settings=None, progress=None: result)
-    monkeypatch.setattr(selection, "refine_verification", lambda measurement, fam, result, factor=4: result)
-    report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), list(table))
+    report = _run_race(monkeypatch, table, global_fit, continue_fit)
     assert refined == ["hg", "vmf", "hg+iso", "vmf+iso"]  # best global optimum first
     by_name = {e["family"]: e for e in report.families}
     assert by_name["hg+hg"]["status"]["local"]["message"].startswith("skipped")
@@ -150,11 +156,7 @@ def test_the_race_does_not_refine_a_family_whose_global_optimum_is_its_nested_lo
         refined.append(fam.name)
         return replace(result, log_likelihood=table[fam.name][1])
 
-    monkeypatch.setattr(selection, "global_fit", global_fit)
-    monkeypatch.setattr(selection, "continue_fit", continue_fit)
-    monkeypatch.setattr(selection, "polish_fit", lambda measurement, fam, result, settings=None, progress=None: result)
-    monkeypatch.setattr(selection, "refine_verification", lambda measurement, fam, result, factor=4: result)
-    report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), list(table))
+    report = _run_race(monkeypatch, table, global_fit, continue_fit)
     assert "hg+vmf" not in refined and sorted(refined) == ["hg", "hg+iso", "vmf", "vmf+iso"]
     # the single lobes' global stages ran first, and each two-component family started at its lobe's optimum
     assert starts["hg"] is None and starts["vmf"] is None
@@ -189,11 +191,7 @@ def test_the_race_verifies_again_a_family_only_its_verification_noise_keeps_in(m
         verified_again.append(fam.name)
         return replace(result, log_likelihood_stderr=result.log_likelihood_stderr / 2)
 
-    monkeypatch.setattr(selection, "global_fit", global_fit)
-    monkeypatch.setattr(selection, "continue_fit", continue_fit)
-    monkeypatch.setattr(selection, "polish_fit", lambda measurement, fam, result, settings=None, progress=None: result)
-    monkeypatch.setattr(selection, "refine_verification", refine_verification)
-    report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), list(table))
+    report = _run_race(monkeypatch, table, global_fit, continue_fit, refine_verification)
     assert sorted(refined) == ["hg", "hg+iso", "vmf"]
     assert verified_again == ["vmf+vmf"]
     assert sorted(report.not_refined) == ["hg+hg", "vmf+vmf"]
