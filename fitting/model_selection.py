@@ -133,6 +133,12 @@ class FitReport:
         return [e["family"] for e in self.families if e.get("status", {}).get("local", {}).get("skipped")]
 
     @property
+    def at_nested_lobe(self) -> dict:
+        """Families reported at their nested lobe's optimum (:func:`_nested_floor`): family -> lobe."""
+        return {e["family"]: e["status"]["nested_floor"]["lobe"] for e in self.families
+                if "nested_floor" in e.get("status", {})}
+
+    @property
     def noisy_best(self) -> float | None:
         """The winner's render-noise share after its polish, when still over ``POLISH_TARGET_SHARE``.
 
@@ -235,7 +241,7 @@ def _nested_floor(results: dict, families: dict) -> dict:
     out = dict(results)
     for name, own in results.items():
         lobe = families[name].nested_lobe
-        if lobe is None or lobe not in results:
+        if lobe is None or lobe not in results or not math.isfinite(results[lobe].log_likelihood):
             continue
         collapsed = own.status.get("local", {}).get("collapsed", False)
         if not collapsed and results[lobe].log_likelihood <= own.log_likelihood:

@@ -33,7 +33,8 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     from acquisition.load import load_measurement
-    from slabfit.fit_pipeline import check_fit_request, fit_photo, noisy_best_message, parse_family_list, write_report
+    from slabfit.fit_pipeline import (check_fit_request, fit_photo, noisy_best_message, parse_family_list, race_notes,
+                                      write_report)
 
     names = parse_family_list(args.family)
     measurement = load_measurement(args.photo)
@@ -69,9 +70,8 @@ def run(args) -> int:
         dbic = f"{e['delta_bic']:.1f} +- {e.get('delta_bic_stderr', 0.0):.0f}"
         print(f"{e['family']:8s} {e['phase'][:40]:40s} {e['log_likelihood']:12.5g} {dbic:>14s} "
               f"{e['chi2_per_pixel']:8.3f} {e['nfev']:7d} {e['seconds']:6.1f}")
-    if report.not_refined:
-        print(f"not refined (their global optima trail too far to win; log L at the global optimum): "
-              f"{', '.join(report.not_refined)}")
+    for note in race_notes(report):
+        print(note)
     if report.indistinguishable:
         print(f"the data cannot tell {best['family']} from: {', '.join(report.indistinguishable)} "
               "(dBIC < 10 + 2 x its Monte Carlo error)")

@@ -144,6 +144,18 @@ def noisy_best_message(share: float, photons: int) -> str:
             f"--photons {4 * int(photons)}")
 
 
+def race_notes(report) -> list[str]:
+    """Sentences on the families the race left unrefined or reported at their lobe's optimum."""
+    notes = []
+    if report.not_refined:
+        notes.append("not refined (a global optimum too far behind to win, or the family's lobe alone): "
+                     + ", ".join(report.not_refined))
+    if report.at_nested_lobe:
+        notes.append("at their single lobe's optimum (w = 1; their own fits ended below it): "
+                     + ", ".join(f"{name} ({lobe})" for name, lobe in report.at_nested_lobe.items()))
+    return notes
+
+
 def write_report(path, measurement, outcome: FitOutcome, photons: int, title: str | None = None) -> Path:
     """The self-contained HTML report of ``outcome`` (``slabfit.report``); needs contours."""
     from slabfit.report import write_fit_report

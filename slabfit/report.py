@@ -24,7 +24,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy import ndimage  # noqa: E402
 
-from slabfit.fit_pipeline import noisy_best_message  # noqa: E402
+from slabfit.fit_pipeline import noisy_best_message, race_notes  # noqa: E402
 from slabfit.plots import plot_contours, plot_polar  # noqa: E402
 
 __all__ = ["write_fit_report"]
@@ -212,9 +212,7 @@ def write_fit_report(path, measurement, contour_report, fit_report, posterior=No
     parts.append("<h2>Families</h2><table><tr><th>family</th><th>phase</th><th>C&#772;</th><th>D<sub>C</sub></th>"
                  "<th>C&#772;&sup2;</th><th>log L</th><th>&Delta;BIC</th><th>evidence</th><th>&chi;&sup2;/px</th>"
                  f"<th>renders</th><th>s</th></tr>{rows}</table>")
-    if fit_report.not_refined:
-        parts.append("<p>Not refined (their global optima trail too far to win; log L at the global optimum): "
-                     + html.escape(", ".join(fit_report.not_refined)) + ".</p>")
+    parts.extend(f"<p>{html.escape(note[0].upper() + note[1:])}.</p>" for note in race_notes(fit_report))
     if fit_report.noisy_best is not None:
         parts.append("<p><b>Warning</b>: " + html.escape(noisy_best_message(fit_report.noisy_best,
                                                                              render_photons // 16)) + ".</p>")

@@ -385,3 +385,15 @@ def test_the_global_search_renders_its_start_first(monkeypatch):
                         FitSettings(photons=2_000, global_evaluations=2), verify=False, start=start)
     assert len(seen) == 2
     np.testing.assert_allclose(seen[0], start, atol=1e-5)
+
+
+def test_the_cli_and_the_report_say_which_families_sit_at_their_lobes_optimum(stand_in_fits):
+    # hg+iso's own fit (-5000) ended below hg's: the report lists it as at hg's optimum
+    from slabfit.fit_pipeline import race_notes
+
+    report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), ["hg", "vmf", "hg+iso"])
+    assert report.at_nested_lobe == {"hg+iso": "hg"}
+    assert report.not_refined == []
+    assert race_notes(report) == ["at their single lobe's optimum (w = 1; their own fits ended below it): "
+                                  "hg+iso (hg)"]
+    assert FitReport.from_json(report.to_json()).at_nested_lobe == {"hg+iso": "hg"}
