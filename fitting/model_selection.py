@@ -248,7 +248,7 @@ def _nested_floor(results: dict, families: dict) -> dict:
             continue
         at = results[lobe]
         fam = families[name]
-        values = fam.values_at_nested([at.parameters[n] for n in families[lobe].names])
+        values = _nested_start(families, results, name)
         status = {**own.status, **{k: at.status[k] for k in ("verification_photons", "verification_seed",
                                                                "entry_shift") if k in at.status},
                   "nested_floor": {"lobe": lobe, "own_log_likelihood": own.log_likelihood,
@@ -399,10 +399,10 @@ def _race(measurement, families: dict, starts: dict, settings, stage_progress) -
     for name in order:
         start = starts[name]
         fam = families[name]
-        values = [start.parameters[n] for n in fam.names]
-        if fam.nested_lobe in starts and fam.second_share(values) <= COLLAPSED_SHARE:
+        share = fam.second_share([start.parameters[n] for n in fam.names])
+        if fam.nested_lobe in starts and share <= COLLAPSED_SHARE:
             message = (f"skipped: its global optimum is its nested lobe alone (second share "
-                       f"{fam.second_share(values):.1e}); reported at {fam.nested_lobe}'s optimum")
+                       f"{share:.1e}); reported at {fam.nested_lobe}'s optimum")
             results[name] = replace(start, status={**start.status, "local": {
                 "code": 0, "message": message, "photons": 0, "skipped": True, "collapsed": True}})
             continue

@@ -203,10 +203,11 @@ class Family:
         n = unit.shape[0]
         if self._second is None:
             return np.ones(n), np.zeros(n)
+        k = self._weight_index
+        w = self.parameters[k].values_from_unit(unit[:, k])
         if self._second == "iso":
-            return self.parameters[1].values_from_unit(unit[:, 1]), np.zeros(n)
-        c_b = _lobe_mean_cosine(self._second, self.parameters[1].values_from_unit(unit[:, 1]))
-        return self.parameters[2].values_from_unit(unit[:, 2]), c_b
+            return w, np.zeros(n)
+        return w, _lobe_mean_cosine(self._second, self.parameters[1].values_from_unit(unit[:, 1]))
 
     def forward_mean_cosine_range(self) -> tuple[float, float]:
         """C-bar of the forward lobe at its parameter's bounds (the family's C-bar lies below the top)."""
@@ -259,11 +260,18 @@ class Family:
         """
         return None if self._second is None else self._forward
 
+    @property
+    def _weight_index(self) -> int | None:
+        """Where ``w`` is among the parameters (after the lobes' own); None for a single lobe."""
+        if self._second is None:
+            return None
+        return 1 if self._second == "iso" else 2
+
     def second_share(self, values) -> float:
         """The weight of the second component, ``1 - w`` (0 for a single lobe)."""
         if self._second is None:
             return 0.0
-        return 1.0 - self._values(values)[1 if self._second == "iso" else 2]
+        return 1.0 - self._values(values)[self._weight_index]
 
     def values_at_nested(self, lobe_values) -> np.ndarray:
         """This family's natural values for the phase function of its nested lobe at ``lobe_values``.
@@ -276,7 +284,7 @@ class Family:
         lobe = FAMILIES[self._forward].with_medium(self.fit_medium)
         v = lobe._values(lobe_values)
         middle = [] if self._second == "iso" else [float(self.centre()[1])]
-        return np.array([v[0], *middle, self.parameters[len(middle) + 1].hi, *v[1:]], dtype=float)
+        return np.array([v[0], *middle, self.parameters[self._weight_index].hi, *v[1:]], dtype=float)
 
     def centre(self) -> np.ndarray:
         """A feasible interior starting point (the middle of every mapped interval)."""
