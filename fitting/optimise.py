@@ -7,9 +7,18 @@ the unit box of the family's mapped parameters (``renderer.phase.families``), in
 three stages with a growing photon budget:
 
 1. **global**: NLopt ``GN_CRS2_LM`` (controlled random search with local
-   mutation) with ``global_evaluations`` renders of ``photons`` photons;
+   mutation) with ``global_evaluations`` renders of ``photons`` photons; or,
+   for a two-component family whose forward lobe must be sharp (its nested
+   lobe's optimum has C-bar >= ``SCREEN_MEAN_COSINE``: the wax samples),
+   **screening and racing** (:func:`screen_and_race`): a Sobol sample of the
+   unit box scored at ``photons``, its best re-scored on a fresh seed with
+   more photons, the best of those by log L less two Monte Carlo errors. A
+   sharp lobe's renders have rare bright spikes, CRS2's best render among them
+   is mostly its luckiest noise (the winner's curse), and it lost the two-lobe
+   wax_mix truth's basin for 3 of 4 seeds;
 2. **local**: NLopt ``LN_BOBYQA`` from the global optimum, with
-   ``LOCAL_PHOTONS_FACTOR`` (2) x the photons, relative tolerance ``xtol_rel`` on the unit coordinates and at
+   ``LOCAL_PHOTONS_FACTOR`` (2) x the photons (``SCREEN_LOCAL_PHOTONS_FACTOR`` (16) x after
+   screening), relative tolerance ``xtol_rel`` on the unit coordinates and at
    most ``local_evaluations`` renders;
 3. **polish** (``polish=True``, and for the winner of ``fitting.model_selection``):
    when a render at the local optimum is noisier than the data (its
@@ -56,9 +65,11 @@ from typing import Callable
 import nlopt
 import numpy as np
 from scipy import ndimage
+from scipy.stats import qmc
 
 from acquisition.measurement import Measurement
 from renderer.phase.families import Family
+from renderer.phase.families import family as family_by_name
 from fitting.entry_point import MIN_SIGMA_PX, profile_entry_shift
 from fitting.likelihood import LikelihoodResult, posterised_log_likelihood, raw_log_likelihood
 from renderer.phase import describe
@@ -66,7 +77,7 @@ from renderer.slab_scene import Medium, SlabScene
 from renderer.slab_tracer import TracerSettings, render_slab
 
 __all__ = ["FitResult", "FitSettings", "fit_family", "global_fit", "continue_fit", "ForwardModel", "verify_fit",
-           "refine_verification", "polish_fit", "VERIFY_PHOTONS_FACTOR"]
+           "refine_verification", "polish_fit", "screen_and_race", "VERIFY_PHOTONS_FACTOR"]
 
 _NLOPT_MESSAGES = {
     nlopt.SUCCESS: "success", nlopt.STOPVAL_REACHED: "stopval reached",
@@ -212,6 +223,34 @@ VERIFY_PHOTONS_FACTOR = 16
 #: two verifications are independent).
 GLOBAL_VERIFY_PHOTONS_FACTOR = 4
 GLOBAL_VERIFY_SEED_OFFSET = 2000
+#: Screening and racing (:func:`screen_and_race`) replaces CRS2 in the global stage of a
+#: two-component family whose start (its nested lobe's optimum, :func:`global_fit`) has C-bar of
+#: at least ``SCREEN_MEAN_COSINE``. Its forward lobe is then sharper still (C-bar = w C-bar_f +
+#: (1 - w) C-bar_b with C-bar_b <= 0 and w <= 1, so C-bar_f >= C-bar), and a sharp lobe's renders
+#: are spiky: at the wax_mix truth (forward vMF kappa 25) 270 times noisier than the data at
+#: 30,000 photons, soap's truths 16-28 (``ForwardModel.render_noise_share``). The start's own
+#: render does not tell: wax_mix's nested vmf optimum (kappa 5.7) renders as quietly as soap's
+#: (share 40 against 17-29, jackknife error in log L 2,900 against 2,900-6,800). Measured starts:
+#: soap 0.49-0.50 (CRS2 finds their basins: the coverage runs), wax 0.83-0.89. Screening costs
+#: ~45 s per three-parameter family on the 256 x 256 soap benchmark truth.
+SCREEN_MEAN_COSINE = 0.7
+#: The Sobol sample: ``SCREEN_POINTS_BASE`` x 2^d points for d parameters (256 for three), at most
+#: ``SCREEN_MAX_POINTS``; the best ``SCREEN_RACE_FRACTION`` of them (24 of 256) and the start are
+#: re-scored on a fresh seed (offset ``SCREEN_RACE_SEED_OFFSET``) with ``SCREEN_RACE_PHOTONS_FACTOR``
+#: x the photons, and the best by log L - ``SCREEN_RACE_STDERRS`` jackknife errors wins. Measured on
+#: the two-lobe wax_mix sample (``benchmarks/results/fit_wax_mix_basins.md``): the point of the
+#: sample nearest the truth ranked 6-14th of ~195 feasible ones at 30,000 photons, and the race
+#: picked a point of the truth's basin for the three seeds CRS2 lost (2, 3, 4).
+SCREEN_POINTS_BASE = 32
+SCREEN_MAX_POINTS = 1024
+SCREEN_RACE_FRACTION = 3 / 32
+SCREEN_RACE_PHOTONS_FACTOR = 8
+SCREEN_RACE_SEED_OFFSET = 3000
+SCREEN_RACE_STDERRS = 2.0
+#: The local stage's photons after screening, in multiples of ``FitSettings.photons``: for sharp
+#: lobes the local stage at 2x follows the renders' noise (from the wax_mix truth itself it moved
+#: from kappa 25 to 38.3, log L -39,100 against -28,300; at 16x it stayed at kappa 25.3).
+SCREEN_LOCAL_PHOTONS_FACTOR = 16
 
 
 class ForwardModel:
@@ -249,12 +288,18 @@ class ForwardModel:
         return Medium(sigma_s, sigma_a, self.family.phase(values))
 
     def render_noise_share(self, render, scale: float) -> float:
-        """Median over the glow of the render's variance over the data's (RAW); 0 for posterised data."""
+        """Median over the glow of the render's variance over the data's (RAW); 0 for posterised data.
+
+        The glow is where the render exceeds 5 % of its brightest valid pixel (a sharp lobe's
+        render at few photons can have its brightest spike on a saturated, masked pixel).
+        """
         m = self.measurement
         if m.kind != "raw":
             return 0.0
         image, variance = m.cells_from_render(render.radiance, render.stderr**2, render.batch_radiance)
-        glow = m.valid & (image > 0.05 * float(np.max(image)))
+        if not m.valid.any():
+            return 0.0
+        glow = m.valid & (image > 0.05 * float(np.max(image[m.valid])))
         if not glow.any() or not math.isfinite(scale):
             return 0.0
         return float(np.median(scale * scale * variance[glow] / np.maximum(m.variance[glow], 1e-300)))
@@ -376,28 +421,92 @@ def global_fit(measurement: Measurement, family: Family, settings: FitSettings |
     With ``verify`` its optimum is scored on a fresh render of ``GLOBAL_VERIFY_PHOTONS_FACTOR`` x
     the photons (data variance as weights, as every verification), so that families can be
     compared before their local stages (``fitting.model_selection``); ``status["local"]`` is absent.
-    ``start`` (natural values; default the unit box's centre) is the first point of CRS2's
-    population, the others random: the search's optimum is no worse than it on the stage's
-    renders (``fitting.model_selection`` starts a two-component family at its nested lobe's
-    optimum, ``Family.values_at_nested``).
+    ``start`` (natural values) is the first point of CRS2's population, the others random: the
+    search's optimum is no worse than it on the stage's renders. Without one a two-component
+    family starts at its nested lobe's global optimum (``Family.values_at_nested``; that lobe's
+    global stage is run first, and counted in ``nfev`` and ``seconds``; ``fitting.model_selection``
+    passes the one it has), any other family at the unit box's centre. The start's C-bar decides
+    between CRS2 and screening (``SCREEN_MEAN_COSINE``, :func:`screen_and_race`).
     """
     settings = settings or FitSettings()
     model = ForwardModel(measurement, family)
     started = time.perf_counter()
     status = {}
     dim = family.dimension
-    nlopt.srand(int(settings.seed))  # CRS2's own random numbers: a fit is reproducible
-    glob = nlopt.opt(nlopt.GN_CRS2_LM, dim)
-    glob.set_maxeval(int(settings.global_evaluations))
-    glob.set_population(max(10 * (dim + 1) // 2, dim + 2))
-    glob.set_local_optimizer(nlopt.opt(nlopt.LN_BOBYQA, dim))
+    renders, seconds = 0, 0.0
+    if start is None and family.nested_lobe is not None:
+        lobe_family = family_by_name(family.nested_lobe, family.fit_medium)
+        lobe = global_fit(measurement, lobe_family, settings, progress, verify=False)
+        start = family.values_at_nested([lobe.parameters[n] for n in lobe_family.names])
+        renders, seconds = lobe.nfev, lobe.seconds
     first = np.full(dim, 0.5) if start is None else family.to_unit(start)
-    x, code = _search(model, glob, first, settings.photons, settings.seed, "global", status, progress)
-    result = _result(family, x, code > 0, status, model.renders, time.perf_counter() - started)
+    if family.nested_lobe is not None and describe(family.phase(family.from_unit(first))).mean_cosine \
+            >= SCREEN_MEAN_COSINE:
+        x, code = screen_and_race(model, first, settings, status, progress), nlopt.SUCCESS
+    else:
+        nlopt.srand(int(settings.seed))  # CRS2's own random numbers: a fit is reproducible
+        glob = nlopt.opt(nlopt.GN_CRS2_LM, dim)
+        glob.set_maxeval(int(settings.global_evaluations))
+        glob.set_population(max(10 * (dim + 1) // 2, dim + 2))
+        glob.set_local_optimizer(nlopt.opt(nlopt.LN_BOBYQA, dim))
+        x, code = _search(model, glob, first, settings.photons, settings.seed, "global", status, progress)
+        status["global"]["method"] = "crs2"
+    result = _result(family, x, code > 0, status, renders + model.renders, time.perf_counter() - started)
     if verify:
         result = verify_fit(model, result, GLOBAL_VERIFY_PHOTONS_FACTOR * settings.photons,
                             settings.seed + GLOBAL_VERIFY_SEED_OFFSET, started=started)
     return result
+
+
+def screen_and_race(model: ForwardModel, first, settings: FitSettings, status: dict, progress=None):
+    """The global stage by screening and racing (unit box): for renders too spiky for CRS2.
+
+    The start ``first`` and a scrambled Sobol sample of the unit box (``scipy.stats.qmc.Sobol``
+    seeded by ``settings.seed``; ``SCREEN_POINTS_BASE`` x 2^d points, at most ``SCREEN_MAX_POINTS``)
+    are scored at the global stage's photons, on one seed, with the data's variance as weights;
+    the best ``SCREEN_RACE_FRACTION`` of the sample and the start are scored again on a fresh seed
+    with ``SCREEN_RACE_PHOTONS_FACTOR`` x the photons, and the point with the largest log L -
+    ``SCREEN_RACE_STDERRS`` jackknife errors (:meth:`ForwardModel.log_likelihood_stderr`) is the
+    stage's optimum.
+
+    Why: a maximum over many renders that are noisier than the differences between basins picks
+    the luckiest render (the winner's curse; on the two-lobe wax_mix sample CRS2's best 30,000-photon
+    score was +55,854 at a point that scores -30,000 +- 49,000 on a fresh render); a broad sample
+    keeps many points of the true basin among its best, and the fresh seed removes the lucky ones.
+    ``status["global"]`` records the method, the sample's size, the raced points and the winner's
+    lower bound.
+    """
+    family = model.family
+    dim = family.dimension
+    photons, seed = int(settings.photons), int(settings.seed)
+    n_points = int(min(SCREEN_MAX_POINTS, SCREEN_POINTS_BASE * 2**dim))
+    sample = qmc.Sobol(dim, scramble=True, seed=seed).random(n_points)
+    points = np.vstack([np.clip(first, 1e-6, 1 - 1e-6), sample])
+    scores = np.full(len(points), -math.inf)
+    for k, point in enumerate(points):
+        values = family.from_unit(point)
+        if family.feasible(values):
+            like, _ = model.score(values, photons, seed, weighted=False)
+            scores[k] = like.log_likelihood if math.isfinite(like.log_likelihood) else -math.inf
+        if progress is not None:
+            progress({"stage": "global", "nfev": model.renders, "best_log_likelihood": float(np.max(scores))})
+    keep = max(1, int(round(SCREEN_RACE_FRACTION * n_points)))
+    order = [int(k) for k in np.argsort(-scores)[:keep] if np.isfinite(scores[k])]
+    raced = (list(dict.fromkeys([0, *order])) if math.isfinite(scores[0]) else order) or [0]
+    race_photons, race_seed = SCREEN_RACE_PHOTONS_FACTOR * photons, seed + SCREEN_RACE_SEED_OFFSET
+    winner, winner_value = raced[0], -math.inf
+    for k in raced:
+        like, render = model.score(family.from_unit(points[k]), race_photons, race_seed, weighted=False)
+        value = like.log_likelihood - SCREEN_RACE_STDERRS * model.log_likelihood_stderr(render)
+        if math.isfinite(value) and value > winner_value:
+            winner, winner_value = k, value
+        if progress is not None:
+            progress({"stage": "global", "nfev": model.renders, "best_log_likelihood": winner_value})
+    status["global"] = {"code": int(nlopt.SUCCESS), "message": "screened and raced", "method": "screen",
+                        "photons": photons, "points": int(n_points),
+                        "raced": len(raced), "race_photons": int(race_photons),
+                        "race_lower_bound": float(winner_value)}
+    return points[winner].copy()
 
 
 def continue_fit(measurement: Measurement, family: Family, result: FitResult,
@@ -414,8 +523,9 @@ def continue_fit(measurement: Measurement, family: Family, result: FitResult,
     local.set_xtol_rel(settings.xtol_rel)
     local.set_initial_step(np.full(dim, 0.05))
     start = family.to_unit([result.parameters[n] for n in family.names])
-    x, code = _search(model, local, start, LOCAL_PHOTONS_FACTOR * settings.photons, settings.seed, "local",
-                      status, progress)
+    screened = status.get("global", {}).get("method") == "screen"
+    factor = SCREEN_LOCAL_PHOTONS_FACTOR if screened else LOCAL_PHOTONS_FACTOR
+    x, code = _search(model, local, start, factor * settings.photons, settings.seed, "local", status, progress)
     out = _result(family, x, bool(result.success and code > 0), status, result.nfev, 0.0)
     if polish:
         out = _polish(model, out, settings, progress)
@@ -481,7 +591,7 @@ def _polish(model: ForwardModel, result: FitResult, settings: FitSettings, progr
     family = model.family
     renders = model.renders
     values = np.array([result.parameters[n] for n in family.names])
-    photons = LOCAL_PHOTONS_FACTOR * settings.photons
+    photons = int(result.status.get("local", {}).get("photons") or LOCAL_PHOTONS_FACTOR * settings.photons)
     like, render = model.score(values, photons, settings.seed, weighted=False)
     share = model.render_noise_share(render, like.scale)
     status = dict(result.status, polish_share=share)
