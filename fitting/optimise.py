@@ -290,16 +290,20 @@ class ForwardModel:
     def render_noise_share(self, render, scale: float) -> float:
         """Median over the glow of the render's variance over the data's (RAW); 0 for posterised data.
 
-        The glow is where the render exceeds 5 % of its brightest valid pixel (a sharp lobe's
-        render at few photons can have its brightest spike on a saturated, masked pixel).
+        The glow is the valid pixels where the render exceeds 5 % of its brightest pixel, or of
+        its brightest valid one when that leaves none (a sharp lobe's render at few photons can
+        have its brightest spike on a saturated, masked pixel). The polish's thresholds were
+        measured with the first: counted from the brightest valid pixel, the glow takes in dimmer,
+        quieter pixels (wax_hg's polish then stopped at 3.87M photons, D_C 0.057 off, against
+        4.71M and 0.007).
         """
         m = self.measurement
-        if m.kind != "raw":
+        if m.kind != "raw" or not m.valid.any():
             return 0.0
         image, variance = m.cells_from_render(render.radiance, render.stderr**2, render.batch_radiance)
-        if not m.valid.any():
-            return 0.0
-        glow = m.valid & (image > 0.05 * float(np.max(image[m.valid])))
+        glow = m.valid & (image > 0.05 * float(np.max(image)))
+        if not glow.any():
+            glow = m.valid & (image > 0.05 * float(np.max(image[m.valid])))
         if not glow.any() or not math.isfinite(scale):
             return 0.0
         return float(np.median(scale * scale * variance[glow] / np.maximum(m.variance[glow], 1e-300)))

@@ -95,3 +95,27 @@ def test_a_fit_meets_the_issues_accuracy_on_the_samples(name):
     fit = fit_family(load_measurement(SAMPLES / f"{name}.dng"), family(fam.name), FitSettings())
     assert abs(fit.mean_cosine - truth.mean_cosine) <= 0.02
     assert abs(fit.D_C - truth.D_C) <= 0.05
+
+
+def test_the_render_noise_share_survives_a_spike_on_a_masked_pixel():
+    # a sharp lobe's render at few photons can put its brightest spike on a saturated (masked)
+    # pixel; 5 % of it would leave no valid pixel in the glow, and the share would read 0 (a
+    # render as quiet as the data). The glow then counts from the brightest valid pixel
+    from dataclasses import replace
+
+    import numpy as np
+
+    from fitting.optimise import ForwardModel
+
+    measurement = load_measurement(SAMPLES / "wax_hg.dng")
+    model = ForwardModel(measurement, family("hg"))
+    like, render = model.score([0.9], 4_000, 1, weighted=False)
+    share = model.render_noise_share(render, like.scale)
+    r, c = np.argwhere(~measurement.valid)[0]
+    batches = render.batch_radiance.copy()
+    batches[:, 2 * r, 2 * c] += 1e6 * float(render.radiance.max()) * np.arange(1, len(batches) + 1)
+    spiked = replace(render, batch_radiance=batches, radiance=batches.mean(axis=0))
+    image, _ = measurement.cells_from_render(spiked.radiance, None, spiked.batch_radiance)
+    assert not (measurement.valid & (image > 0.05 * image.max())).any()  # the premise: no valid pixel that bright
+    assert share > POLISH_NOISE_SHARE
+    assert model.render_noise_share(spiked, like.scale) > POLISH_NOISE_SHARE  # still far noisier than the data
