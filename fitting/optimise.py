@@ -97,9 +97,11 @@ class FitSettings:
     ----------
     photons : int
         Photons per render in the global stage (``LOCAL_PHOTONS_FACTOR`` = 2x in the local
-        stage, ``VERIFY_PHOTONS_FACTOR`` = 16x in the verification).
+        stage, ``SCREEN_LOCAL_PHOTONS_FACTOR`` = 16x after screening, ``VERIFY_PHOTONS_FACTOR``
+        = 16x in the verification).
     global_evaluations, local_evaluations : int
-        Render budgets of the two search stages.
+        Render budgets of the two search stages (CRS2's and BOBYQA's; screening's sample size
+        follows the family's dimension, :func:`screen_and_race`).
     xtol_rel : float
         Relative tolerance on the unit-box coordinates (local stage).
     seed : int

@@ -85,6 +85,10 @@ def test_a_fit_meets_the_issues_accuracy_on_the_samples(name):
     # 0.0007 / 0.0071 (92 s), wax_hg 0.0005 / 0.0066 (88 s; it missed D_C by 0.068 while the
     # polish's photons were capped at 1.92M), the two-lobe wax_mix 0.0007 / 0.015 (224 s; 0.124
     # before the tracer's direction MIS, its renders then 2.3x noisier than the data at the cap).
+    # wax_mix with the screening global stage (fitting.optimise.screen_and_race; CRS2 lost the
+    # truth's basin for seeds 2 and 3): D_C 0.058 and 0.013 off for this seed in two runs (not
+    # bit-identical), within 0.05 in 8 of 12 runs of seeds 1-6, the scatter along the basin's ridge
+    # (benchmarks/results/fit_wax_mix_basins.md): this full-size case can fail by that much.
     import json
 
     from renderer.phase import parse_phase
