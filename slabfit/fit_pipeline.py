@@ -145,13 +145,17 @@ def noisy_best_message(share: float, photons: int) -> str:
 
 
 def race_notes(report) -> list[str]:
-    """Sentences on the families the race left unrefined or reported at their lobe's optimum."""
+    """Sentences on the families the race left unrefined or reported at their lobe's optimum.
+
+    Each family is named once: one whose global optimum was its lobe alone (not refined, and so
+    at its lobe's optimum) is listed with the families at their lobe's optimum.
+    """
     notes = []
-    if report.not_refined:
-        notes.append("not refined (a global optimum too far behind to win, or the family's lobe alone): "
-                     + ", ".join(report.not_refined))
+    not_refined = [name for name in report.not_refined if name not in report.at_nested_lobe]
+    if not_refined:
+        notes.append("not refined (a global optimum too far behind to win): " + ", ".join(not_refined))
     if report.at_nested_lobe:
-        notes.append("at their single lobe's optimum (w = 1; their own fits ended below it): "
+        notes.append("at their single lobe's optimum (w = 1; their own fits found no better mixture): "
                      + ", ".join(f"{name} ({lobe})" for name, lobe in report.at_nested_lobe.items()))
     return notes
 

@@ -168,6 +168,11 @@ def test_the_race_does_not_refine_a_family_whose_global_optimum_is_its_nested_lo
     assert by_name["hg+vmf"]["log_likelihood"] == -950.0
     assert by_name["hg+vmf"]["parameters"]["w"] == 1.0
     assert report.best["family"] == "hg"
+    # the CLI and the report name it once, at its lobe's optimum (it is also not refined)
+    from slabfit.fit_pipeline import race_notes
+
+    assert "hg+vmf" in report.not_refined and report.at_nested_lobe["hg+vmf"] == "hg"
+    assert sum(note.count("hg+vmf") for note in race_notes(report)) == 1
 
 
 def test_the_race_verifies_again_a_family_only_its_verification_noise_keeps_in(monkeypatch):
@@ -394,6 +399,6 @@ def test_the_cli_and_the_report_say_which_families_sit_at_their_lobes_optimum(st
     report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), ["hg", "vmf", "hg+iso"])
     assert report.at_nested_lobe == {"hg+iso": "hg"}
     assert report.not_refined == []
-    assert race_notes(report) == ["at their single lobe's optimum (w = 1; their own fits ended below it): "
-                                  "hg+iso (hg)"]
+    assert race_notes(report) == ["at their single lobe's optimum (w = 1; their own fits found no better "
+                                  "mixture): hg+iso (hg)"]
     assert FitReport.from_json(report.to_json()).at_nested_lobe == {"hg+iso": "hg"}
