@@ -72,7 +72,7 @@ from typing import Callable
 from acquisition.measurement import Measurement
 from renderer.phase.families import FAMILIES, family
 from fitting.optimise import (POLISH_TARGET_SHARE, FitResult, FitSettings, continue_fit, fit_family, global_fit,
-                              polish_fit, refine_verification)
+                              nested_start, polish_fit, refine_verification)
 
 __all__ = ["FitReport", "fit_families", "DISTINGUISHABLE_BIC", "REFINE_ROUNDS", "RACE_MIN_REFINED",
            "RACE_GAIN_FACTOR", "COLLAPSED_SHARE"]
@@ -218,11 +218,10 @@ def fit_families(measurement: Measurement, names: list[str] | None = None, fit_m
 
 def _nested_start(families: dict, results: dict, name: str):
     """Natural values of ``name`` at its nested lobe's result (``Family.values_at_nested``), or None."""
-    fam = families[name]
-    lobe = fam.nested_lobe
+    lobe = families[name].nested_lobe
     if lobe is None or lobe not in results:
         return None
-    return fam.values_at_nested([results[lobe].parameters[n] for n in families[lobe].names])
+    return nested_start(families[name], results[lobe])
 
 
 def _nested_floor(results: dict, families: dict) -> dict:

@@ -77,7 +77,7 @@ from renderer.slab_scene import Medium, SlabScene
 from renderer.slab_tracer import TracerSettings, render_slab
 
 __all__ = ["FitResult", "FitSettings", "fit_family", "global_fit", "continue_fit", "ForwardModel", "verify_fit",
-           "refine_verification", "polish_fit", "screen_and_race", "VERIFY_PHOTONS_FACTOR"]
+           "refine_verification", "polish_fit", "nested_start", "screen_and_race", "VERIFY_PHOTONS_FACTOR"]
 
 _NLOPT_MESSAGES = {
     nlopt.SUCCESS: "success", nlopt.STOPVAL_REACHED: "stopval reached",
@@ -441,9 +441,9 @@ def global_fit(measurement: Measurement, family: Family, settings: FitSettings |
     dim = family.dimension
     renders, seconds = 0, 0.0
     if start is None and family.nested_lobe is not None:
-        lobe_family = family_by_name(family.nested_lobe, family.fit_medium)
-        lobe = global_fit(measurement, lobe_family, settings, progress, verify=False)
-        start = family.values_at_nested([lobe.parameters[n] for n in lobe_family.names])
+        lobe = global_fit(measurement, family_by_name(family.nested_lobe, family.fit_medium), settings, progress,
+                          verify=False)
+        start = nested_start(family, lobe)
         renders, seconds = lobe.nfev, lobe.seconds
     first = np.full(dim, 0.5) if start is None else family.to_unit(start)
     if family.nested_lobe is not None and describe(family.phase(family.from_unit(first))).mean_cosine \
@@ -462,6 +462,13 @@ def global_fit(measurement: Measurement, family: Family, settings: FitSettings |
         result = verify_fit(model, result, GLOBAL_VERIFY_PHOTONS_FACTOR * settings.photons,
                             settings.seed + GLOBAL_VERIFY_SEED_OFFSET, started=started)
     return result
+
+
+def nested_start(family: Family, lobe: FitResult) -> np.ndarray:
+    """Natural values of the two-component ``family`` at its nested lobe's fit ``lobe`` (w = 1,
+    ``Family.values_at_nested``): where its global stage starts."""
+    names = family_by_name(family.nested_lobe, family.fit_medium).names
+    return family.values_at_nested([lobe.parameters[n] for n in names])
 
 
 def screen_and_race(model: ForwardModel, first, settings: FitSettings, status: dict, progress=None):
@@ -500,14 +507,14 @@ def screen_and_race(model: ForwardModel, first, settings: FitSettings, status: d
     order = [int(k) for k in np.argsort(-scores)[:keep] if np.isfinite(scores[k])]
     raced = (list(dict.fromkeys([0, *order])) if math.isfinite(scores[0]) else order) or [0]
     race_photons, race_seed = SCREEN_RACE_PHOTONS_FACTOR * photons, seed + SCREEN_RACE_SEED_OFFSET
-    winner, winner_value = raced[0], -math.inf
+    winner, winner_value, winner_log_likelihood = raced[0], -math.inf, -math.inf
     for k in raced:
         like, render = model.score(family.from_unit(points[k]), race_photons, race_seed, weighted=False)
         value = like.log_likelihood - SCREEN_RACE_STDERRS * model.log_likelihood_stderr(render)
         if math.isfinite(value) and value > winner_value:
-            winner, winner_value = k, value
+            winner, winner_value, winner_log_likelihood = k, value, like.log_likelihood
         if progress is not None:
-            progress({"stage": "global", "nfev": model.renders, "best_log_likelihood": winner_value})
+            progress({"stage": "global", "nfev": model.renders, "best_log_likelihood": winner_log_likelihood})
     status["global"] = {"code": int(nlopt.SUCCESS), "message": "screened and raced", "method": "screen",
                         "photons": photons, "points": int(n_points),
                         "raced": len(raced), "race_photons": int(race_photons),
