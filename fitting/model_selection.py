@@ -144,11 +144,17 @@ class FitReport:
 
         Then the polish reached its photon cap with renders noisier than the data, and the best
         fit's C-bar and D_C may be off by more than the data's noise (more photons,
-        ``FitSettings.photons``, fix it); None otherwise.
+        ``FitSettings.photons``, fix it); None otherwise. A polish by response surfaces (after
+        screening, ``fitting.optimise.response_surface_polish``) is not flagged: its end point is
+        a quadratic's maximum through 8 d + 5 renders per round on fresh seeds, not one render's,
+        and its renders are meant to be noisier than the data.
         """
         for entry in self.families:
             if entry["family"] == self.best["family"]:
-                share = entry.get("status", {}).get("polish_share")
+                status = entry.get("status", {})
+                share = status.get("polish_share")
+                if status.get("polish", {}).get("method") == "response_surface":
+                    return None
                 if share is not None and share > POLISH_TARGET_SHARE:
                     return float(share)
         return None

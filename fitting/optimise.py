@@ -35,7 +35,13 @@ three stages with a growing photon budget:
    bright spikes: on the bundled soap_hg sample g 0.489 at a share of 6.5,
    0.4991 polished; wax_hg g 0.8947 still 11x noisier at 1.92M photons,
    0.8996 at 7.68M. Only the answer pays for it: the losing families'
-   log-likelihoods are far enough apart without it;
+   log-likelihoods are far enough apart without it. After screening (a sharp
+   two-component fit) the polish is by response surfaces instead
+   (:func:`response_surface_polish`): rounds of quadratic least squares over a
+   box of renders at the local stage's photons, a fresh seed per round, until
+   the surface's maximum is inside its box. Such a fit's weakly determined
+   direction is a ridge across the axes (wax_mix: mostly the backward lobe's
+   g), along which BOBYQA's small steps stop on the renders' noise;
 4. **verification**: a fresh render (new seed) with ``VERIFY_PHOTONS_FACTOR``
    x the photons at the optimum (:func:`verify_fit`); its log-likelihood,
    with the data's variance alone as weights, is the one reported, with its
@@ -64,7 +70,7 @@ from typing import Callable
 
 import nlopt
 import numpy as np
-from scipy import ndimage
+from scipy import ndimage, optimize
 from scipy.stats import qmc
 
 from acquisition.measurement import Measurement
@@ -77,7 +83,7 @@ from renderer.slab_scene import Medium, SlabScene
 from renderer.slab_tracer import TracerSettings, render_slab
 
 __all__ = ["FitResult", "FitSettings", "fit_family", "global_fit", "continue_fit", "ForwardModel", "verify_fit",
-           "refine_verification", "polish_fit", "nested_start", "screen_and_race", "VERIFY_PHOTONS_FACTOR"]
+           "refine_verification", "polish_fit", "nested_start", "screen_and_race", "response_surface_polish", "VERIFY_PHOTONS_FACTOR"]
 
 _NLOPT_MESSAGES = {
     nlopt.SUCCESS: "success", nlopt.STOPVAL_REACHED: "stopval reached",
@@ -253,6 +259,26 @@ SCREEN_RACE_STDERRS = 2.0
 #: lobes the local stage at 2x follows the renders' noise (from the wax_mix truth itself it moved
 #: from kappa 25 to 38.3, log L -39,100 against -28,300; at 16x it stayed at kappa 25.3).
 SCREEN_LOCAL_PHOTONS_FACTOR = 16
+#: The polish after screening (:func:`response_surface_polish`): at least ``RESPONSE_SURFACE_ROUNDS``
+#: rounds of ``8 d + 4`` Latin-hypercube renders (the posterior's design size, ``fitting.posterior``)
+#: in a box of +-``RESPONSE_SURFACE_HALF_WIDTH`` (unit coordinates) about the current point, at the
+#: local stage's photons, each round on a fresh seed; more (at most ``RESPONSE_SURFACE_MAX_ROUNDS``)
+#: while the surface's maximum is on the box's wall (beyond ``RESPONSE_SURFACE_WALL`` of the half
+#: width): the ridge goes on. Measured on the two-lobe wax_mix sample from seed 1's
+#: local optimum (kappa 14.2, g_b -0.595, w 0.933), scored at 4M photons on a fresh seed (the truth:
+#: -25,500 to -26,000): BOBYQA polish at 2.64M photons (14 renders, step 0.02) -30,800, with 35
+#: renders -30,700, with step 0.05 -28,760, 0.1 -31,980; coordinate-wise parabolas
+#: (``fitting.posterior``'s ``_profile_optimum``, 45 renders at 480k) -30,020; these response
+#: surfaces at 480k (87 renders, 106 s against the BOBYQA polish's 112-123 s) -27,940, with a box of
+#: +-0.15 shrinking 0.6x per round -27,310. The weakly determined direction is a ridge across the
+#: axes (from that local optimum to the truth: g_b +0.31, w -0.03, kappa +0.07 in unit coordinates);
+#: a quadratic's cross terms follow it where axis steps and small trust regions stop on the
+#: renders' piecewise noise.
+RESPONSE_SURFACE_ROUNDS = 3
+RESPONSE_SURFACE_MAX_ROUNDS = 6
+RESPONSE_SURFACE_WALL = 0.95
+RESPONSE_SURFACE_HALF_WIDTH = 0.06
+RESPONSE_SURFACE_SEED_OFFSET = 500
 
 
 class ForwardModel:
@@ -610,6 +636,10 @@ def _polish(model: ForwardModel, result: FitResult, settings: FitSettings, progr
     status = dict(result.status, polish_share=share)
     if share <= POLISH_NOISE_SHARE:
         return replace(result, status=status, nfev=result.nfev + model.renders - renders)
+    if result.status.get("global", {}).get("method") == "screen":  # a sharp two-component fit
+        x = response_surface_polish(model, family.to_unit(values), photons,
+                                    settings.seed + RESPONSE_SURFACE_SEED_OFFSET, status, progress)
+        return _moved(result, family, x, model.renders - renders, result.success, status)
     cap = POLISH_MAX_PHOTONS_FACTOR * settings.photons
     for _ in range(POLISH_PROBES):
         if share <= POLISH_TARGET_SHARE or photons >= cap:
@@ -624,12 +654,113 @@ def _polish(model: ForwardModel, result: FitResult, settings: FitSettings, progr
     polish.set_initial_step(np.full(family.dimension, 0.02))
     x, code = _search(model, polish, family.to_unit(values), photons, settings.seed + 500, "polish", status,
                       progress)
-    phase = family.phase(family.from_unit(x))
+    status["polish"]["method"] = "bobyqa"
+    return _moved(result, family, x, model.renders - renders, bool(result.success and code > 0), status)
+
+
+def _moved(result: FitResult, family: Family, unit, renders: int, success: bool, status: dict) -> FitResult:
+    """``result`` at the unit-box point ``unit`` (still unverified), ``renders`` more renders."""
+    values = family.from_unit(unit)
+    phase = family.phase(values)
     d = describe(phase)
-    return replace(result, parameters={n: float(v) for n, v in zip(family.names, family.from_unit(x))},
+    return replace(result, parameters={n: float(v) for n, v in zip(family.names, values)},
                    phase=phase.to_spec(), mean_cosine=d.mean_cosine, D_C=d.D_C, C2=d.C2,
-                   nfev=result.nfev + model.renders - renders, success=bool(result.success and code > 0),
-                   status=status)
+                   nfev=result.nfev + renders, success=success, status=status)
+
+
+def response_surface_polish(model: ForwardModel, start, photons: int, seed: int, status: dict,
+                            progress=None) -> np.ndarray:
+    """The polish of a screened fit by response surfaces [Box1951]_ (unit box): the end point.
+
+    Rounds (``RESPONSE_SURFACE_ROUNDS`` at least, more while the surface's maximum is on its box's
+    wall, ``RESPONSE_SURFACE_MAX_ROUNDS`` at most); each renders the current point and ``8 d + 4``
+    points of a Latin hypercube (``scipy.stats.qmc.LatinHypercube``) over
+    +-``RESPONSE_SURFACE_HALF_WIDTH`` about it (clipped to the unit box) at ``photons`` photons, on
+    one seed per round (``seed`` + round: common random numbers within a round, a fresh realisation
+    of the renders' noise in the next), scored with the data's variance as weights; fits a full
+    quadratic to the log-likelihoods by least squares and moves to its maximum within the box
+    (L-BFGS-B from the centre and the three best points), or to the best rendered point when that
+    maximum is no phase function of the family; the last round's maximum is the end point.
+    The regression averages the renders' piecewise noise over the box and its cross terms follow a
+    ridge across the axes, where a trust-region search with small steps stops on that noise
+    (``RESPONSE_SURFACE_ROUNDS``' measurements). ``status["polish"]`` records the method, photons,
+    rounds, design size and the last surface's residual standard deviation.
+
+    .. [Box1951] G. E. P. Box and K. B. Wilson, "On the experimental attainment of optimum
+       conditions", *J. R. Stat. Soc. B* 13, 1-45 (1951).
+    """
+    family = model.family
+    dim = family.dimension
+    n_points = 8 * dim + 4
+    half = RESPONSE_SURFACE_HALF_WIDTH
+    centre = np.clip(np.asarray(start, dtype=float), 1e-6, 1 - 1e-6)
+    residual_sd, rounds = math.nan, 0
+    for round_ in range(RESPONSE_SURFACE_MAX_ROUNDS):
+        rounds = round_ + 1
+        lo, hi = _box(centre, half)
+        design = qmc.LatinHypercube(dim, seed=seed + round_).random(n_points)
+        points = np.vstack([centre, lo + (hi - lo) * design])
+        scores = np.full(len(points), -math.inf)
+        for k, point in enumerate(points):
+            values = family.from_unit(point)
+            if family.feasible(values):
+                like, _ = model.score(values, photons, seed + round_, weighted=False)
+                if math.isfinite(like.log_likelihood) and like.log_likelihood > -1e299:
+                    scores[k] = like.log_likelihood
+            if progress is not None:
+                progress({"stage": "polish", "nfev": model.renders, "best_log_likelihood": float(np.max(scores))})
+        ok = np.isfinite(scores)
+        best = points[int(np.argmax(scores))] if ok.any() else centre
+        fit = _surface_maximum(points[ok], scores[ok], centre, half)
+        if fit is None:  # too few phase functions in the box for a surface: its best point
+            centre = best
+            continue
+        vertex, on_wall, residual_sd = fit
+        feasible = family.feasible(family.from_unit(vertex))
+        centre = vertex if feasible else best
+        if rounds >= RESPONSE_SURFACE_ROUNDS and not (feasible and on_wall):
+            break
+    status["polish"] = {"code": int(nlopt.SUCCESS), "message": "response surfaces", "method": "response_surface",
+                        "photons": int(photons), "rounds": rounds, "points": n_points + 1,
+                        "residual_sd": residual_sd}
+    return centre
+
+
+def _box(centre, half: float) -> tuple[np.ndarray, np.ndarray]:
+    """The response surface's box about ``centre``: +-``half``, within the unit box."""
+    return np.clip(centre - half, 1e-6, 1 - 1e-6), np.clip(centre + half, 1e-6, 1 - 1e-6)
+
+
+def _surface_maximum(points, scores, centre, half: float):
+    """A full quadratic through ``scores`` at ``points`` by least squares, maximised in the box about
+    ``centre`` (:func:`_box`): (vertex, whether it is on the box's wall (not the unit box's), residual
+    standard deviation), or None with fewer points than twice the quadratic's coefficients."""
+    dim = len(centre)
+    lo, hi = _box(centre, half)
+    z = (np.asarray(points, dtype=float).reshape(-1, dim) - centre) / half
+    features = _quadratic_features(z)
+    if len(z) < 2 * features.shape[1]:
+        return None
+    coef, *_ = np.linalg.lstsq(features, scores, rcond=None)
+    residual_sd = float(np.std(scores - features @ coef))
+
+    def minus(zz):
+        return -float((_quadratic_features(zz[None, :]) @ coef)[0])
+
+    bounds = list(zip((lo - centre) / half, (hi - centre) / half))
+    starts = [np.zeros(dim), *z[np.argsort(-scores)[:3]]]
+    top = min((optimize.minimize(minus, z0, method="L-BFGS-B", bounds=bounds) for z0 in starts),
+              key=lambda r: r.fun)
+    on_wall = bool(np.any(((top.x > RESPONSE_SURFACE_WALL) & (hi < 1 - 1e-6))
+                          | ((top.x < -RESPONSE_SURFACE_WALL) & (lo > 1e-6))))
+    return np.clip(centre + half * top.x, lo, hi), on_wall, residual_sd
+
+
+def _quadratic_features(z) -> np.ndarray:
+    """Columns 1, z_i, z_i z_j (i <= j) of the rows of ``z``: a full quadratic's design matrix."""
+    z = np.atleast_2d(z)
+    dim = z.shape[1]
+    return np.column_stack([np.ones(len(z)), *z.T, *(z[:, i] * z[:, j] for i in range(dim) for j in range(i, dim))])
 
 
 def verify_fit(model: ForwardModel, result: FitResult, photons: int, seed: int,

@@ -88,7 +88,11 @@ def test_a_fit_meets_the_issues_accuracy_on_the_samples(name):
     # wax_mix with the screening global stage (fitting.optimise.screen_and_race; CRS2 lost the
     # truth's basin for seeds 2 and 3): D_C 0.058 and 0.013 off for this seed in two runs (not
     # bit-identical), within 0.05 in 8 of 12 runs of seeds 1-6, the scatter along the basin's ridge
-    # (benchmarks/results/fit_wax_mix_basins.md): this full-size case can fail by that much.
+    # (benchmarks/results/fit_wax_mix_basins.md): this full-size case can fail by that much. With
+    # the response-surface polish (fitting.optimise.response_surface_polish) this seed's fit scores
+    # -27,200 at 4M photons against the BOBYQA polish's -30,800 (the truth -25,500 to -26,000), D_C
+    # 0.050 off; seeds 1-6 within 0.05 in 4 of 6 (at most 0.076): points that score as well as the
+    # truth differ from it by 0.06 in D_C, the data's own precision for this truth.
     import json
 
     from renderer.phase import parse_phase

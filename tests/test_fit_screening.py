@@ -11,24 +11,24 @@ import pytest
 
 from acquisition.load import load_measurement
 from fitting import optimise
-from fitting.likelihood import LikelihoodResult
 from fitting.optimise import FitSettings, ForwardModel, global_fit, screen_and_race
 from renderer.phase.families import family
+from tests.analytic_renders import AnalyticRenders
 
 SAMPLES = Path(__file__).resolve().parents[1] / "samples"
 BASIN = np.array([0.3, 0.7, 0.6])  # unit box of vmf+hg: where the stand-in likelihood peaks
 SPIKE_SHARE, SPIKE = 0.05, 15_000.0  # the search seed's lucky renders: how many, how bright
 
 
-class StandIn:
+class StandIn(AnalyticRenders):
     """A stand-in for a family's renders: an analytic log-likelihood, peaked at ``BASIN``, plus
     bright-spike artefacts of one seed's random numbers (a sharp lobe's rare bright paths): on that
     seed a ``SPIKE_SHARE`` of the points, drawn by a hash of the point, score ``SPIKE`` higher;
     with a jackknife error of 50 per render."""
 
     def __init__(self, model: ForwardModel, spike_seed: int):
-        self.model, self.spike_seed = model, spike_seed
-        self.calls = []
+        super().__init__(model)
+        self.spike_seed = spike_seed
 
     def value(self, unit, seed):
         return -20_000.0 * float(np.sum((unit - BASIN) ** 2)) + SPIKE * self.spiked(unit, seed)
@@ -37,15 +37,8 @@ class StandIn:
         draw = np.random.default_rng([abs(hash(tuple(np.round(unit, 9)))), seed]).random()
         return bool(seed == self.spike_seed and draw < SPIKE_SHARE)
 
-    def score(self, values, photons, seed, weighted=True):
-        unit = self.model.family.to_unit(values)
-        self.calls.append((unit, photons, seed, weighted))
-        self.model.renders += 1
-        value = self.value(unit, seed)
-        return LikelihoodResult(log_likelihood=value, scale=1.0, chi2=-2 * value, n_pixels=1000), None
-
     def install(self, monkeypatch):
-        monkeypatch.setattr(self.model, "score", self.score)
+        super().install(monkeypatch)
         monkeypatch.setattr(self.model, "log_likelihood_stderr", lambda render: 50.0)
 
 

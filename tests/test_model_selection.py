@@ -209,9 +209,13 @@ def test_a_winner_whose_renders_stay_noisier_than_the_data_is_flagged(stand_in_f
     from slabfit.fit_pipeline import noisy_best_message
 
     measurement = load_measurement(SAMPLES / "soap_hg.dng")
-    for share, flagged in ((11.0, True), (0.5 * POLISH_TARGET_SHARE, False)):
-        monkeypatch.setattr(selection, "polish_fit", lambda m, fam, result, settings=None, progress=None, s=share:
-                            replace(result, status=dict(result.status, polish_share=s)))
+    # a polish by response surfaces (after screening) fits a surface through many renders that are
+    # meant to be noisier than the data: not flagged
+    for share, method, flagged in ((11.0, "bobyqa", True), (0.5 * POLISH_TARGET_SHARE, "bobyqa", False),
+                                   (11.0, "response_surface", False)):
+        monkeypatch.setattr(selection, "polish_fit", lambda m, fam, result, settings=None, progress=None, s=share,
+                            method=method: replace(result, status=dict(result.status, polish_share=s,
+                                                                       polish={"method": method})))
         report = fit_families(measurement, ["hg", "vmf"])
         assert report.best["family"] == "hg"
         assert (report.noisy_best == 11.0) if flagged else (report.noisy_best is None)

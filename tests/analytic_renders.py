@@ -1,0 +1,36 @@
+"""A stand-in for a family's renders in the fitting tests: an analytic log-likelihood of the
+unit-box point and the render seed, in place of ``ForwardModel.score`` (no tracing)."""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+from fitting.likelihood import LikelihoodResult
+from fitting.optimise import ForwardModel
+
+
+class AnalyticRenders(ABC):
+    """Scores ``value(unit, seed)`` for a :class:`ForwardModel`'s family, counting renders.
+
+    ``calls`` records (unit point, photons, seed, weighted) of every score; subclasses define
+    :meth:`value`.
+    """
+
+    def __init__(self, model: ForwardModel):
+        self.model = model
+        self.calls = []
+
+    @abstractmethod
+    def value(self, unit, seed) -> float:
+        """The log-likelihood of a render at the unit-box point ``unit`` on ``seed``."""
+
+    def score(self, values, photons, seed, weighted=True):
+        unit = self.model.family.to_unit(values)
+        self.calls.append((unit, photons, seed, weighted))
+        self.model.renders += 1
+        value = self.value(unit, seed)
+        return LikelihoodResult(log_likelihood=value, scale=1.0, chi2=-2 * value, n_pixels=1000), None
+
+    def install(self, monkeypatch) -> None:
+        """Put :meth:`score` in the model's place."""
+        monkeypatch.setattr(self.model, "score", self.score)
