@@ -271,7 +271,7 @@ SCREEN_LOCAL_PHOTONS_FACTOR = 16
 #: (``fitting.posterior``'s ``_profile_optimum``, 45 renders at 480k) -30,020; these response
 #: surfaces at 480k (87 renders, 106 s against the BOBYQA polish's 112-123 s) -27,940, with a box of
 #: +-0.15 shrinking 0.6x per round -27,310. The weakly determined direction is a ridge across the
-#: axes (from that local optimum to the truth: g_b +0.31, w -0.03, kappa +0.07 in unit coordinates);
+#: axes (from that local optimum to the truth: g_b +0.31, kappa +0.07, w -0.07 in unit coordinates);
 #: a quadratic's cross terms follow it where axis steps and small trust regions stop on the
 #: renders' piecewise noise.
 RESPONSE_SURFACE_ROUNDS = 3
@@ -626,7 +626,8 @@ def polish_photons(photons: int, share: float, step: int, cap: int) -> int:
 
 
 def _polish(model: ForwardModel, result: FitResult, settings: FitSettings, progress=None) -> FitResult:
-    """Stage 3 (module docstring): the local search again with photons enough for the data."""
+    """Stage 3 (module docstring): the local search again with photons enough for the data, or by
+    response surfaces after screening (:func:`response_surface_polish`)."""
     family = model.family
     renders = model.renders
     values = np.array([result.parameters[n] for n in family.names])

@@ -25,7 +25,7 @@ JUMP, CELL = 150.0, 0.01  # the renders' piecewise noise: +-150 in log L, consta
 
 class RidgeStandIn(AnalyticRenders):
     """An analytic log-likelihood with a long ridge across the unit box's axes (wax_mix's: from seed
-    1's local optimum to the truth, g_b moves 0.31, kappa and w 0.03-0.07, and log L gains ~5,000)
+    1's local optimum to the truth, g_b moves 0.31, kappa and w 0.07, and log L gains ~5,000)
     plus a seed's piecewise-constant noise (a render's random decisions flip between cells)."""
 
     def value(self, unit, seed):
