@@ -152,9 +152,9 @@ class FitReport:
         for entry in self.families:
             if entry["family"] == self.best["family"]:
                 status = entry.get("status", {})
-                share = status.get("polish_share")
                 if status.get("polish", {}).get("method") == "response_surface":
                     return None
+                share = status.get("polish_share")
                 if share is not None and share > POLISH_TARGET_SHARE:
                     return float(share)
         return None

@@ -83,7 +83,8 @@ from renderer.slab_scene import Medium, SlabScene
 from renderer.slab_tracer import TracerSettings, render_slab
 
 __all__ = ["FitResult", "FitSettings", "fit_family", "global_fit", "continue_fit", "ForwardModel", "verify_fit",
-           "refine_verification", "polish_fit", "nested_start", "screen_and_race", "response_surface_polish", "VERIFY_PHOTONS_FACTOR"]
+           "refine_verification", "polish_fit", "nested_start", "screen_and_race", "response_surface_polish",
+           "surface_design_points", "VERIFY_PHOTONS_FACTOR"]
 
 _NLOPT_MESSAGES = {
     nlopt.SUCCESS: "success", nlopt.STOPVAL_REACHED: "stopval reached",
@@ -224,6 +225,9 @@ POLISH_MAX_PHOTONS_FACTOR = 256
 #: two-lobe wax_mix 0.0038 / 0.038 in 147 s against 0.0040 / 0.041 in 276 s; all families on the
 #: 256 x 256 soap benchmark truth: the winner hg's polish g 0.4986 in 9.5 s against 0.4985 in 18 s.
 POLISH_EVALUATIONS_FACTOR = 2
+#: The polish's renders are on ``FitSettings.seed`` + this (its own common random numbers; the
+#: response surfaces' rounds on this + 0, 1, ...).
+POLISH_SEED_OFFSET = 500
 #: Photons of the verification render, in multiples of ``FitSettings.photons``.
 VERIFY_PHOTONS_FACTOR = 16
 #: :func:`global_fit`'s verification: photons (multiples of ``FitSettings.photons``) and seed offset
@@ -278,7 +282,6 @@ RESPONSE_SURFACE_ROUNDS = 3
 RESPONSE_SURFACE_MAX_ROUNDS = 6
 RESPONSE_SURFACE_WALL = 0.95
 RESPONSE_SURFACE_HALF_WIDTH = 0.06
-RESPONSE_SURFACE_SEED_OFFSET = 500
 
 
 class ForwardModel:
@@ -548,6 +551,11 @@ def screen_and_race(model: ForwardModel, first, settings: FitSettings, status: d
     return points[winner].copy()
 
 
+def _screened(status: dict) -> bool:
+    """Whether the global stage screened and raced (:func:`screen_and_race`): a sharp two-component fit."""
+    return status.get("global", {}).get("method") == "screen"
+
+
 def continue_fit(measurement: Measurement, family: Family, result: FitResult,
                  settings: FitSettings | None = None, progress: Callable[[dict], None] | None = None,
                  polish: bool = True) -> FitResult:
@@ -562,8 +570,7 @@ def continue_fit(measurement: Measurement, family: Family, result: FitResult,
     local.set_xtol_rel(settings.xtol_rel)
     local.set_initial_step(np.full(dim, 0.05))
     start = family.to_unit([result.parameters[n] for n in family.names])
-    screened = status.get("global", {}).get("method") == "screen"
-    factor = SCREEN_LOCAL_PHOTONS_FACTOR if screened else LOCAL_PHOTONS_FACTOR
+    factor = SCREEN_LOCAL_PHOTONS_FACTOR if _screened(status) else LOCAL_PHOTONS_FACTOR
     x, code = _search(model, local, start, factor * settings.photons, settings.seed, "local", status, progress)
     out = _result(family, x, bool(result.success and code > 0), status, result.nfev, 0.0)
     if polish:
@@ -637,24 +644,24 @@ def _polish(model: ForwardModel, result: FitResult, settings: FitSettings, progr
     status = dict(result.status, polish_share=share)
     if share <= POLISH_NOISE_SHARE:
         return replace(result, status=status, nfev=result.nfev + model.renders - renders)
-    if result.status.get("global", {}).get("method") == "screen":  # a sharp two-component fit
+    if _screened(result.status):
         x = response_surface_polish(model, family.to_unit(values), photons,
-                                    settings.seed + RESPONSE_SURFACE_SEED_OFFSET, status, progress)
+                                    settings.seed + POLISH_SEED_OFFSET, status, progress)
         return _moved(result, family, x, model.renders - renders, result.success, status)
     cap = POLISH_MAX_PHOTONS_FACTOR * settings.photons
     for _ in range(POLISH_PROBES):
         if share <= POLISH_TARGET_SHARE or photons >= cap:
             break
         photons = polish_photons(photons, share, settings.photons, cap)
-        like, render = model.score(values, photons, settings.seed + 500, weighted=False)
+        like, render = model.score(values, photons, settings.seed + POLISH_SEED_OFFSET, weighted=False)
         share = model.render_noise_share(render, like.scale)
     status["polish_share"] = share
     polish = nlopt.opt(nlopt.LN_BOBYQA, family.dimension)
     polish.set_maxeval(min(int(settings.local_evaluations), POLISH_EVALUATIONS_FACTOR * (2 * family.dimension + 1)))
     polish.set_xtol_rel(settings.xtol_rel)
     polish.set_initial_step(np.full(family.dimension, 0.02))
-    x, code = _search(model, polish, family.to_unit(values), photons, settings.seed + 500, "polish", status,
-                      progress)
+    x, code = _search(model, polish, family.to_unit(values), photons, settings.seed + POLISH_SEED_OFFSET, "polish",
+                      status, progress)
     status["polish"]["method"] = "bobyqa"
     return _moved(result, family, x, model.renders - renders, bool(result.success and code > 0), status)
 
@@ -692,7 +699,7 @@ def response_surface_polish(model: ForwardModel, start, photons: int, seed: int,
     """
     family = model.family
     dim = family.dimension
-    n_points = 8 * dim + 4
+    n_points = surface_design_points(dim)
     half = RESPONSE_SURFACE_HALF_WIDTH
     centre = np.clip(np.asarray(start, dtype=float), 1e-6, 1 - 1e-6)
     residual_sd, rounds = math.nan, 0
@@ -727,6 +734,12 @@ def response_surface_polish(model: ForwardModel, start, photons: int, seed: int,
     return centre
 
 
+def surface_design_points(dim: int) -> int:
+    """Renders of a Latin-hypercube design for a surface over ``dim`` parameters: ``8 d + 4``, 2.3x
+    a full quadratic's coefficients for three (the response-surface polish, the posterior's surrogate)."""
+    return 8 * dim + 4
+
+
 def _box(centre, half: float) -> tuple[np.ndarray, np.ndarray]:
     """The response surface's box about ``centre``: +-``half``, within the unit box."""
     return np.clip(centre - half, 1e-6, 1 - 1e-6), np.clip(centre + half, 1e-6, 1 - 1e-6)
@@ -738,7 +751,7 @@ def _surface_maximum(points, scores, centre, half: float):
     standard deviation), or None with fewer points than twice the quadratic's coefficients."""
     dim = len(centre)
     lo, hi = _box(centre, half)
-    z = (np.asarray(points, dtype=float).reshape(-1, dim) - centre) / half
+    z = (np.asarray(points, dtype=float) - centre) / half
     features = _quadratic_features(z)
     if len(z) < 2 * features.shape[1]:
         return None

@@ -100,7 +100,7 @@ from acquisition.measurement import Measurement
 from renderer.phase.families import Family
 from fitting.entry_point import bilinear_shift
 from fitting.likelihood import ResidualCorrelation, residual_correlation
-from fitting.optimise import FitResult, FitSettings, ForwardModel
+from fitting.optimise import FitResult, FitSettings, ForwardModel, surface_design_points
 
 __all__ = ["Posterior", "sample_posterior", "BOX_LOG_L_DROP"]
 
@@ -566,7 +566,7 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
     for attempt in range(3):
         box_lo = np.clip(x0 - scale, z_lo, z_hi)
         box_hi = np.clip(x0 + scale, z_lo, z_hi)
-        lhs = qmc.LatinHypercube(d=dim, seed=rng).random(8 * dim + 4)
+        lhs = qmc.LatinHypercube(d=dim, seed=rng).random(surface_design_points(dim))
         for u in lhs:
             x = box_lo + u * (box_hi - box_lo)
             design_x.append(x)
