@@ -13,6 +13,10 @@ Usage::
 
     .venv/bin/python samples/make_samples.py            # into samples/
     .venv/bin/python samples/make_samples.py --out DIR --photons 200000
+    .venv/bin/python samples/make_samples.py --only wax_mix   # one sample again
+
+The README's table is read from every sample's ``NAME.truth.json`` in the
+folder, so a sample made again alone (``--only``) keeps the others' rows.
 
 Dr.Jit sums the image with atomic float adds, so a rerun reproduces the
 images to about 1e-8 relative, not bit for bit; the sensor noise is exactly
@@ -22,6 +26,7 @@ reproducible from its seed.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import time
@@ -50,7 +55,13 @@ class Sample:
 
     Forward-peaked phase functions need more photons for the same smoothness:
     the camera estimate weighs each scattering event by p(cos theta) towards
-    the camera, a heavy-tailed weight when the lobe is sharp.
+    the camera, a heavy-tailed weight when the lobe is sharp. A photograph has
+    no Monte Carlo noise; a sample's should stay below its sensor noise where
+    a fit's precision depends on it. The two-lobe wax_mix (forward vMF kappa
+    25) has 256M photons: at 64M its render noise (6.8 % per photosite) made
+    its residuals correlated (the posterior's inflation ~10) and fits of six
+    seeds scattered by up to 0.076 in D_C along the likelihood's ridge; with
+    256M they landed within 0.039 (``benchmarks/results/fit_wax_mix_basins.md``).
     """
 
     name: str
@@ -68,7 +79,7 @@ SAMPLES = (
     Sample("soap_vmf", "vmf:2", SOAP, 16_000_000, 2, "soap-like, von Mises-Fisher kappa = 2"),
     Sample("wax_hg", "hg:0.9", WAX, 64_000_000, 3, "wax-like, Henyey-Greenstein g = 0.9"),
     Sample("wax_vmf", "vmf:10", WAX, 64_000_000, 4, "wax-like, forward von Mises-Fisher kappa = 10"),
-    Sample("wax_mix", "0.9*vmf:25+0.1*hg:-0.3", WAX, 64_000_000, 5,
+    Sample("wax_mix", "0.9*vmf:25+0.1*hg:-0.3", WAX, 256_000_000, 5,
            "wax-like, forward vMF lobe and a backward HG lobe (Sec. 5)"),
     Sample("soap_hg_no_entry", "hg:0.5", SOAP, 16_000_000, 1,
            "soap_hg's render, sidecar without camera.entry_px (entry point to be found)",
@@ -76,14 +87,26 @@ SAMPLES = (
 )
 
 
-def make_samples(out: Path, photons: int | None = None) -> list[dict]:
-    """Write every sample into ``out`` (``photons``, if given, for every sample); one row each."""
+def make_samples(out: Path, photons: int | None = None, only: list[str] | None = None) -> list[dict]:
+    """Write the samples named in ``only`` (default: every sample) into ``out``, and its README.
+
+    ``photons``, if given, is every sample's. A sample that reuses another's render
+    (``Sample.same_render_as``) is made with it. Returns one row per sample made: ``sample``,
+    ``acquisition`` (:class:`acquisition.synthetic.SyntheticAcquisition`), ``seconds``, ``sizes``.
+    """
+    names = [s.name for s in SAMPLES]
+    unknown = sorted(set(only or ()) - set(names))
+    if unknown:
+        raise ValueError(f"unknown sample(s) {', '.join(unknown)}; valid: {', '.join(names)}")
+    chosen = set(only or names)
+    chosen |= {s.same_render_as for s in SAMPLES if s.name in chosen and s.same_render_as}
+    chosen |= {s.name for s in SAMPLES if s.same_render_as in chosen}
     out.mkdir(parents=True, exist_ok=True)
     # no roulette on small deposits (it keeps an image unbiased but makes its dim pixels spiky)
     settings_of = {s.name: TracerSettings(photons=photons or s.photons, seed=s.seed, deposit_floor=0.0)
                    for s in SAMPLES}
     renders, rows = {}, []
-    for sample in SAMPLES:
+    for sample in (s for s in SAMPLES if s.name in chosen):
         medium = Medium(*sample.coefficients, parse_phase(sample.phase))
         started = time.perf_counter()
         settings = settings_of[sample.same_render_as or sample.name]
@@ -104,12 +127,23 @@ def make_samples(out: Path, photons: int | None = None) -> list[dict]:
               f"{seconds:.1f} s, exposure {acq.exposure_e_mm2_sr:.4g} e- mm^2 sr, "
               f"{100 * acq.saturated_fraction:.3f}% saturated, {sum(sizes.values()) / 1024:.0f} KiB",
               file=sys.stderr, flush=True)
-    (out / "README.md").write_text(readme(rows, os.getloadavg()[0]), encoding="utf-8")
+    (out / "README.md").write_text(readme(out), encoding="utf-8")
     return rows
 
 
-def readme(rows: list[dict], load_average: float) -> str:
-    """The samples' README: what each sample is and how it was made."""
+def _on_disk(out: Path, sample: Sample) -> dict:
+    """What the README says of ``sample``: its truth file's contents and its files' sizes."""
+    paths = {suffix: out / f"{sample.name}{suffix}" for suffix in (".dng", ".json", ".png", ".truth.json")}
+    missing = [str(p) for p in paths.values() if not p.is_file()]
+    if missing:
+        raise FileNotFoundError(f"sample {sample.name!r} is incomplete (missing {', '.join(missing)}); "
+                                f"make it with --only {sample.same_render_as or sample.name}")
+    return {"truth": json.loads(paths[".truth.json"].read_text(encoding="utf-8")),
+            "size": sum(p.stat().st_size for p in paths.values())}
+
+
+def readme(out: Path) -> str:
+    """The samples' README: what each sample in ``out`` is and how it was made (its truth file)."""
     lines = [
         "# Sample acquisitions",
         "",
@@ -147,27 +181,30 @@ def readme(rows: list[dict], load_average: float) -> str:
         "| exposure (e- mm^2 sr) | saturated | render noise | entry_px in sidecar | time (s) | size (KiB) |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    total = 0
-    for row in rows:
-        s, acq = row["sample"], row["acquisition"]
-        size = sum(row["sizes"].values())
-        total += size
-        render_seconds = "(reused)" if s.same_render_as else f"{acq.render.seconds:.1f}"
-        rel = acq.render_relative_stderr
-        noise = f"{100 * rel['median_lit_pixels']:.1f} % / {100 * rel['median_brightest_tenth']:.1f} %"
+    total, renders = 0, []
+    for s in SAMPLES:
+        disk = _on_disk(out, s)
+        truth, render = disk["truth"], disk["truth"]["render"]
+        total += disk["size"]
+        renders.append(render)
+        render_seconds = "(reused)" if s.same_render_as else f"{render['seconds']:.1f}"
+        rel = truth.get("render_relative_stderr") or {}
+        noise = (f"{100 * rel['median_lit_pixels']:.1f} % / {100 * rel['median_brightest_tenth']:.1f} %"
+                 if rel else "n/a")
         lines.append(
-            f"| `{s.name}` | {s.material} | `{s.phase}` | {acq.medium.phase.mean_cosine:.4f} | "
-            f"{s.coefficients[0]:g}, {s.coefficients[1]:g} | {acq.render.photons} | "
-            f"{acq.render.settings['seed']} | {acq.seed} | {acq.exposure_e_mm2_sr:.4g} | "
-            f"{100 * acq.saturated_fraction:.2f} % | {noise} | {'yes' if s.include_entry_px else 'no'} | "
-            f"{render_seconds} | {size / 1024:.0f} |")
-    first = rows[0]["acquisition"].render
+            f"| `{s.name}` | {s.material} | `{s.phase}` | {truth['phase_description']['mean_cosine']:.4f} | "
+            f"{s.coefficients[0]:g}, {s.coefficients[1]:g} | {render['photons']} | "
+            f"{render['settings']['seed']} | {truth['seed']} | {truth['exposure_e_mm2_sr']:.4g} | "
+            f"{100 * truth['saturated_fraction']:.2f} % | {noise} | "
+            f"{'yes' if truth['sidecar_has_entry_px'] else 'no'} | {render_seconds} | {disk['size'] / 1024:.0f} |")
+    backends = sorted({r["backend"] for r in renders})
+    estimators = sorted({r["settings"].get("estimator", "?") for r in renders})
     lines += [
         "",
         f"Total size {total / 1024:.0f} KiB. Times are the render's wall-clock seconds on the "
-        f"machine that made the samples ({os.cpu_count()} CPU cores shared with other jobs: "
-        f"1-minute load average {load_average:.1f} at the end of the run; Dr.Jit backend "
-        f"`{first.backend}`, tracer estimator `{first.settings.get('estimator', '?')}`). "
+        f"machine that made the sample ({os.cpu_count()} CPU cores, shared with other jobs; Dr.Jit backend "
+        f"{', '.join(f'`{b}`' for b in backends)}, tracer estimator "
+        f"{', '.join(f'`{e}`' for e in estimators)}). "
         "Dr.Jit sums the image with atomic float adds, so a rerun reproduces the images to about "
         "1e-8 relative, not bit for bit; the sensor noise is exactly reproducible from its seed.",
         "",
@@ -180,9 +217,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path(__file__).resolve().parent,
                         help="directory (default: samples/)")
     parser.add_argument("--photons", type=int, help="photons for every sample (default: per sample)")
+    parser.add_argument("--only", nargs="+", metavar="NAME", choices=[s.name for s in SAMPLES],
+                        help="make only these samples (the README keeps the others' rows)")
     args = parser.parse_args(argv)
     started = time.perf_counter()
-    make_samples(args.out, args.photons)
+    make_samples(args.out, args.photons, args.only)
     print(f"done in {time.perf_counter() - started:.1f} s", file=sys.stderr)
     return 0
 

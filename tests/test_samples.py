@@ -70,3 +70,40 @@ def test_make_samples_writes_every_sample_and_the_readme(tmp_path, monkeypatch):
     readme = (tmp_path / "README.md").read_text()
     assert "| `wax_mix` |" in readme and "(reused)" in readme
     assert load_sidecar(tmp_path / "soap_hg_no_entry.json").camera.entry_px is None
+
+
+def test_making_one_sample_again_keeps_the_others_rows(tmp_path, monkeypatch):
+    script = _load_script(monkeypatch)
+    monkeypatch.setattr(script, "SCENE", SlabScene(pixel_pitch_mm=0.3, image_shape=(32, 32)))
+    script.make_samples(tmp_path, photons=2_000)
+    before = (tmp_path / "README.md").read_text().splitlines()
+    kept = {name: (tmp_path / f"{name}.dng").read_bytes() for name in NAMES}
+    rows = script.make_samples(tmp_path, photons=4_000, only=["wax_mix"])
+    assert [row["sample"].name for row in rows] == ["wax_mix"]
+    after = (tmp_path / "README.md").read_text().splitlines()
+    changed = [name for name in NAMES if (tmp_path / f"{name}.dng").read_bytes() != kept[name]]
+    assert changed == ["wax_mix"]
+    for name in NAMES:
+        old = [line for line in before if line.startswith(f"| `{name}` |")]
+        new = [line for line in after if line.startswith(f"| `{name}` |")]
+        assert len(old) == len(new) == 1
+        assert (old == new) == (name != "wax_mix")  # only its photons, noise and time change
+        assert ("| 4000 |" in new[0]) == (name == "wax_mix")
+
+
+def test_making_a_sample_that_reuses_a_render_makes_that_render_too(tmp_path, monkeypatch):
+    script = _load_script(monkeypatch)
+    monkeypatch.setattr(script, "SCENE", SlabScene(pixel_pitch_mm=0.3, image_shape=(32, 32)))
+    with pytest.raises(FileNotFoundError, match="soap_vmf"):  # the README needs every sample
+        script.make_samples(tmp_path, photons=2_000, only=["soap_hg_no_entry"])
+    made = sorted(p.name for p in tmp_path.glob("*.dng"))
+    assert made == ["soap_hg.dng", "soap_hg_no_entry.dng"]
+    with pytest.raises(ValueError, match="unknown sample.*soap_jade"):
+        script.make_samples(tmp_path, photons=2_000, only=["soap_jade"])
+
+
+def test_the_bundled_readme_lists_what_the_truth_files_say(monkeypatch):
+    script = _load_script(monkeypatch)
+    table = [line for line in script.readme(SAMPLES_DIR).splitlines() if line.startswith("| `")]
+    bundled = [line for line in (SAMPLES_DIR / "README.md").read_text().splitlines() if line.startswith("| `")]
+    assert table == bundled and len(table) == 4 + len(NAMES)  # the files table's 4 rows, one per sample
