@@ -70,7 +70,7 @@ def test_a_render_asked_for_twice_is_traced_once():
 
 
 #: The samples fitted at the default budget in CI; SLABFIT_SLOW=full adds wax_hg (88 s) and the
-#: two-lobe wax_mix (224 s).
+#: two-lobe wax_mix (180 s).
 ACCURACY_CASES = ["soap_hg", "soap_vmf", "wax_vmf"]
 if FULL:
     ACCURACY_CASES += ["wax_hg", "wax_mix"]
@@ -92,7 +92,9 @@ def test_a_fit_meets_the_issues_accuracy_on_the_samples(name):
     # the response-surface polish (fitting.optimise.response_surface_polish) this seed's fit scores
     # -27,200 at 4M photons against the BOBYQA polish's -30,800 (the truth -25,500 to -26,000), D_C
     # 0.050 off; seeds 1-6 within 0.05 in 4 of 6 (at most 0.076): points that score as well as the
-    # truth differ from it by 0.06 in D_C, the data's own precision for this truth.
+    # truth differ from it by 0.06 in D_C, that 64M-photon sample's own precision. The sample is
+    # now rendered with 256M photons (its Monte Carlo noise below the sensor's, as a photograph's):
+    # seeds 1-6 within 0.039 (this seed 0.0058 / 0.016, 180 s).
     import json
 
     from renderer.phase import parse_phase
