@@ -91,7 +91,8 @@ def make_samples(out: Path, photons: int | None = None, only: list[str] | None =
     """Write the samples named in ``only`` (default: every sample) into ``out``, and its README.
 
     ``photons``, if given, is every sample's. A sample that reuses another's render
-    (``Sample.same_render_as``) is made with it. Returns one row per sample made: ``sample``,
+    (``Sample.same_render_as``) and the sample whose render it reuses are made together, either
+    named. Returns one row per sample made: ``sample``,
     ``acquisition`` (:class:`acquisition.synthetic.SyntheticAcquisition`), ``seconds``, ``sizes``.
     """
     names = [s.name for s in SAMPLES]
@@ -193,8 +194,8 @@ def readme(out: Path) -> str:
         noise = (f"{100 * rel['median_lit_pixels']:.1f} % / {100 * rel['median_brightest_tenth']:.1f} %"
                  if rel else "n/a")
         lines.append(
-            f"| `{s.name}` | {s.material} | `{s.phase}` | {truth['phase_description']['mean_cosine']:.4f} | "
-            f"{s.coefficients[0]:g}, {s.coefficients[1]:g} | {render['photons']} | "
+            f"| `{s.name}` | {s.material} | `{truth['phase']}` | {truth['phase_description']['mean_cosine']:.4f} | "
+            f"{truth['sigma_s_per_mm']:g}, {truth['sigma_a_per_mm']:g} | {render['photons']} | "
             f"{render['settings']['seed']} | {truth['seed']} | {truth['exposure_e_mm2_sr']:.4g} | "
             f"{100 * truth['saturated_fraction']:.2f} % | {noise} | "
             f"{'yes' if truth['sidecar_has_entry_px'] else 'no'} | {render_seconds} | {disk['size'] / 1024:.0f} |")
