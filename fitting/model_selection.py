@@ -17,7 +17,8 @@ has a Monte Carlo error too (``delta_bic_stderr``: twice the two families'
 seed, but their errors were measured to be uncorrelated); a family is
 indistinguishable from the winner while its difference is under 10 plus
 twice that error. The winner is the BIC leader or, among the families of its forward-lobe kind
-the data cannot tell from it, the one with the fewest parameters (:func:`_chosen`). Only the winner is polished (``fitting.optimise``, stage 3)
+the data cannot tell from it and ahead of every family of the other kind, the one with the fewest
+parameters (:func:`_chosen`). Only the winner is polished (``fitting.optimise``, stage 3)
 when its renders were too noisy for the data, and the rivals its polish could
 have beaten unfairly (:func:`_polish_contenders`). Families still too close
 to call after that, where refining could change the winner (:func:`_undecided`), are verified
@@ -26,7 +27,15 @@ again with 4x the photons, with the winner
 verification's photons go where the ranking needs them: a clear winner costs
 one 16x render per family. (Refined before the polish, the pre-polish ranking's
 close families were refined for nothing: the polish's gain, 2,000-5,000 in
-log L on the soap benchmark truth, separated them anyway; 11 s of 79.)
+log L on the soap benchmark truth, separated them anyway; 11 s of 79.) Two rounds (from the 16x
+verification to 64x, then 256x ``FitSettings.photons``) because a sharp HG lobe's renders are far noisier than a vMF
+lobe's of the same mean cosine (the next-event deposits go as the phase function's peak, and
+HG's at g 0.95 is 15x vMF's at kappa 25). Measured on the ``wax_mix`` sample (truth
+``0.9*vmf:25+0.1*hg:-0.3``), jackknife errors of log L over three seeds at 0.48M / 1.92M /
+7.68M photons: the truth 2,400-4,200 / 490-820 / 150-260, ``0.93*hg:0.92+0.07*hg:-0.3``
+6,300-7,800 / 1,500-2,600 / 440-570, ``0.88*hg:0.95+0.12*iso`` 9,200-20,800 / 3,500-6,200 /
+630-750 (seed-to-seed spread 10,800 at 0.48M): one 16x verification left the HG-forward
+families' BIC differences thousands wide, and the luckiest of them led (the wrong kind won).
 
 Every two-component family holds its forward lobe alone at ``w = 1`` (``Family.nested_lobe``),
 so its maximum likelihood is at least the lobe's. The single lobes' global stages run first and a
@@ -51,9 +60,9 @@ four of the six two-component families (``vmf+iso``, ``hg+hg``, ``vmf+hg``, ``hg
 onto their lobes; refined, their local stages had taken 27 s of a 171 s run and all four
 ended below their lobes' fits.
 
-The winner's shape class must agree with the contours': a winner with a
-forward vMF lobe predicts "apple", an HG-forward winner "teardrop"; a
-disagreement is reported, not hidden.
+The winner's shape class must agree with the contours': the winner predicts the class of its
+own render's glow (:func:`predicted_shape`: a forward vMF lobe can make an apple, and a backward
+share can fill its trough in); a disagreement is reported, not hidden.
 
 .. [Schwarz1978] G. Schwarz, "Estimating the dimension of a model", Ann.
    Statist. 6(2), 1978.
@@ -69,22 +78,28 @@ import time
 from dataclasses import asdict, dataclass, field, replace
 from typing import Callable
 
-from acquisition.measurement import Measurement
-from renderer.phase.families import FAMILIES, family
-from fitting.optimise import (POLISH_TARGET_SHARE, FitResult, FitSettings, continue_fit, fit_family, global_fit,
-                              nested_start, polish_fit, refine_verification)
+import numpy as np
 
-__all__ = ["FitReport", "fit_families", "DISTINGUISHABLE_BIC", "REFINE_ROUNDS", "RACE_MIN_REFINED",
-           "RACE_GAIN_FACTOR", "COLLAPSED_SHARE"]
+from acquisition.measurement import Measurement
+from acquisition.shape import ShapeClass, back_trough, classify_contours
+from renderer.phase.families import FAMILIES, Family, family
+from fitting.optimise import (POLISH_TARGET_SHARE, VERIFY_PHOTONS_FACTOR, FitResult, FitSettings, ForwardModel,
+                              continue_fit, fit_family, global_fit, nested_start, polish_fit, refine_verification)
+
+__all__ = ["FitReport", "fit_families", "predicted_shape", "DISTINGUISHABLE_BIC", "REFINE_ROUNDS", "RACE_MIN_REFINED",
+           "RACE_GAIN_FACTOR", "COLLAPSED_SHARE", "POLISH_RIVALS_PER_KIND"]
 
 #: BIC difference above which the data tell two families apart.
 DISTINGUISHABLE_BIC = 10.0
 #: Rounds of 4x re-verification of the families too close to call (module docstring).
-REFINE_ROUNDS = 1
+REFINE_ROUNDS = 2
 #: The race of the local stages (module docstring, :func:`_race`): families refined before any is
 #: skipped, and the multiple of the largest local gain seen that a global optimum may trail by.
 RACE_MIN_REFINED = 3
 RACE_GAIN_FACTOR = 2.0
+#: Families of the other forward kind than the winner's polished as its rivals, at most
+#: (:func:`_polish_contenders`).
+POLISH_RIVALS_PER_KIND = 2
 #: A two-component family whose global optimum gives its second component at most this weight has
 #: collapsed onto its nested lobe; the race does not refine it (:func:`_race`).
 COLLAPSED_SHARE = 1e-3
@@ -113,10 +128,12 @@ class FitReport:
     shape_class : str or None
         The contours' class, when given.
     predicted_shape_class : str
-        What the winner predicts ("apple" for a forward vMF lobe).
+        The class of the winner's glow: its render's back trough (:func:`predicted_shape`).
     shape_agrees : bool or None
     timings : dict
         Seconds per family and in total.
+    predicted_shape : dict
+        The prediction's ``confidence`` and ``back_trough`` (``acquisition.shape.ShapeClass``).
     """
 
     best: dict
@@ -126,6 +143,7 @@ class FitReport:
     predicted_shape_class: str
     shape_agrees: bool | None
     timings: dict = field(default_factory=dict)
+    predicted_shape: dict = field(default_factory=dict)
 
     @property
     def not_refined(self) -> list:
@@ -209,17 +227,41 @@ def fit_families(measurement: Measurement, names: list[str] | None = None, fit_m
         # a new winner is polished too (the polished ones are not polished again)
         entries = _polish_contenders(measurement, families, results, entries, settings, n_pixels, progress)
     winner = _chosen(entries, families)
-    predicted = "apple" if winner["has_vmf_forward_lobe"] else "teardrop"
-    agrees = None if shape_class in (None, "unknown") else (shape_class == predicted)
+    predicted = predicted_shape(measurement, families[winner["family"]], winner, settings)
+    agrees = None if shape_class in (None, "unknown") else (shape_class == predicted.shape_class)
     return FitReport(
         best={**{k: winner[k] for k in ("family", "phase", "mean_cosine", "D_C", "C2", "parameters")},
               "estimate": "optimum", **fitted_entry(measurement, winner)},
         families=entries,
         indistinguishable=[e["family"] for e in _indistinguishable(entries, winner)],
-        shape_class=shape_class, predicted_shape_class=predicted, shape_agrees=agrees,
+        shape_class=shape_class, predicted_shape_class=predicted.shape_class, shape_agrees=agrees,
+        predicted_shape={"confidence": predicted.confidence, "back_trough": predicted.back_trough},
         timings={"total_seconds": time.perf_counter() - started,
                  **{e["family"]: e["seconds"] for e in entries}},
     )
+
+
+def predicted_shape(measurement: Measurement, fam: Family, entry: dict,
+                    settings: FitSettings | None = None) -> ShapeClass:
+    """The shape class of the glow that ``entry``'s phase function makes: its render's back trough.
+
+    The render (``VERIFY_PHOTONS_FACTOR`` x ``FitSettings.photons``, the verification's seed) is
+    sampled on the measurement's grid and classified by the rule that classifies the photograph
+    (``acquisition.shape.back_trough``, which decides whenever it is computed): the prediction and
+    the contours answer the same question of the same kind of image. A forward vMF lobe *can* give
+    an apple (Sec. 3.2) but need not: mixed with a backward lobe the trough fills in. Measured:
+    the ``wax_mix`` sample (``0.9*vmf:25+0.1*hg:-0.3``) has no trough (teardrop, confidence 0.88),
+    which a rule by family ("apple" for every forward vMF lobe) called a disagreement when its
+    true family won; the shape calibration found every apple of 12 in renders of 150,000 photons
+    and a trough in none of 104 teardrops (``acquisition/data/shape_calibration.json``).
+    """
+    settings = settings or FitSettings()
+    model = ForwardModel(measurement, fam)
+    values = np.array([entry["parameters"][n] for n in fam.names])
+    render = model.render(values, VERIFY_PHOTONS_FACTOR * settings.photons, settings.seed + 1000)
+    image, variance = measurement.cells_from_render(render.radiance, render.stderr**2, render.batch_radiance)
+    trough = back_trough(image, measurement.registration, measurement.pixel_pitch_mm, variance)
+    return classify_contours([], trough)
 
 
 def _nested_start(families: dict, results: dict, name: str):
@@ -276,8 +318,17 @@ def _polish_contenders(measurement, families, results, entries, settings, n_pixe
     (``hg:0.5``): the winner's polish alone handed the win to ``hg+iso`` (0.94 hg:0.528 + 0.06 iso)
     over an unpolished ``hg`` whose local optimum was 1,400 in log L below the truth's.
 
-    Only a rival whose forward lobe is of another kind than every polished family's (HG or vMF:
-    the shape-class question: teardrop or apple, Sec. 3.2 and Fig. 3) is polished; so one rival at most. Families of one kind
+    Only a rival whose forward lobe is of the other kind than the winner's (HG or vMF: the
+    shape-class question: teardrop or apple, Sec. 3.2 and Fig. 3) is polished, the best of its
+    kind by its BIC's upper bound first (plus twice its error: a lucky noisy verification does not
+    choose it), then, while none of the polished ones leads, the next, ``POLISH_RIVALS_PER_KIND``
+    at most: a polish's gain is the family's own, and the kind's best unpolished need not be its
+    best polished. Measured on the two-lobe ``wax_mix`` sample (truth ``0.9*vmf:25+0.1*hg:-0.3``,
+    log L -24,600 at 7.68M photons): with one rival, ``vmf+iso`` was polished (to -30,900) and
+    ``vmf+hg``, left at its local optimum (-35,900), lost the kind to a polished ``hg+hg``
+    (-30,200), while ``vmf+hg`` fitted alone and polished reaches -27,000 to -29,400 (seeds 1-6,
+    ``benchmarks/results/fit_wax_mix_basins.md``). When a rival's polish puts its kind first,
+    the other kind's rivals are polished in turn (the same cap). Families of one kind
     differ by a second component (an isotropic or backward share), and their ranking at the
     polish's precision is the render noise's: polished, the one with an extra component fits that
     noise and wins by it (measured on that truth after the direction MIS, ``renderer.slab_tracer``:
@@ -295,13 +346,17 @@ def _polish_contenders(measurement, families, results, entries, settings, n_pixe
     gain = max([results[name].status["polish_gain"] for name in polished], default=0.0)
     for _ in range(len(entries)):
         winner = _chosen(entries, families)
-        kinds = {families[name].has_vmf_forward_lobe for name in polished}
+        kind = families[winner["family"]].has_vmf_forward_lobe
+        rivals_polished = sum(families[name].has_vmf_forward_lobe != kind for name in polished)
         contenders = [e for e in entries if e["family"] not in polished
                       and not e.get("status", {}).get("local", {}).get("skipped")
-                      and (e is winner or families[e["family"]].has_vmf_forward_lobe not in kinds)]
+                      and (e is winner or (families[e["family"]].has_vmf_forward_lobe != kind
+                                           and rivals_polished < POLISH_RIVALS_PER_KIND))]
         if not contenders:
             break
-        rival = winner if winner in contenders else contenders[0]
+        # of the other kind's, the best by its BIC's upper bound (+2 se): a noisy verification's luck
+        # does not choose which family is polished
+        rival = winner if winner in contenders else min(contenders, key=_bic_upper_bound)
         if rival is not winner and (gain <= 0.0 or rival["bic"] - winner["bic"] > (
                 RACE_GAIN_FACTOR * 2.0 * gain + 2.0 * rival["delta_bic_stderr"])):
             break  # no polish gain: nothing unfair to make up for (a close call is refined instead)
@@ -332,13 +387,21 @@ def _chosen(entries: list[dict], families: dict) -> dict:
     truth (``hg:0.5``): unpolished, ``hg``, ``hg+iso`` and ``hg+vmf`` led in turn over runs with the
     same data, each then polished as the winner (13-27 s each) and the others refined.
 
+    A simpler family that trails a family of the other kind (by the point estimates) is not
+    chosen: the one-standard-error rule picks among answers to one question, and if the leader's
+    kind is the answer, a family behind the other kind's best is not one. Measured on ``wax_mix``
+    (``tests/test_model_selection.py``): ``hg+iso``, 4,000 in log L behind ``vmf+hg`` by its own
+    estimate, won as the simplest within the noise of a noisy ``hg+hg``.
+
     .. [Hastie2009] T. Hastie, R. Tibshirani and J. Friedman, *The Elements of Statistical
        Learning*, 2nd ed., Springer, 2009.
     """
     leader = entries[0]
     close = set(_too_close(entries))
     kind = families[leader["family"]].has_vmf_forward_lobe
-    same = [e for e in entries if e is leader or (e["family"] in close
+    # a simpler family that trails a family of the other kind is no answer for the leader's kind
+    bar = min((e["bic"] for e in entries if families[e["family"]].has_vmf_forward_lobe != kind), default=math.inf)
+    same = [e for e in entries if e is leader or (e["family"] in close and e["bic"] <= bar
                                                   and families[e["family"]].has_vmf_forward_lobe == kind)]
     return min(same, key=lambda e: (families[e["family"]].dimension, e["bic"]))
 
@@ -451,6 +514,11 @@ def _ranked(results: dict, families: dict, n_pixels: int) -> list[dict]:
         e["delta_bic_stderr"] = 0.0 if same else 2.0 * math.hypot(e["log_likelihood_stderr"],
                                                                   entries[0]["log_likelihood_stderr"])
     return entries
+
+
+def _bic_upper_bound(entry: dict) -> float:
+    """``entry``'s BIC plus twice its Monte Carlo error (2 x 2 ``log_likelihood_stderr``)."""
+    return entry["bic"] + 4.0 * entry["log_likelihood_stderr"]
 
 
 def _scored_by(entry: dict) -> str:

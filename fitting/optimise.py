@@ -573,11 +573,49 @@ def continue_fit(measurement: Measurement, family: Family, result: FitResult,
     factor = SCREEN_LOCAL_PHOTONS_FACTOR if _screened(status) else LOCAL_PHOTONS_FACTOR
     x, code = _search(model, local, start, factor * settings.photons, settings.seed, "local", status, progress)
     out = _result(family, x, bool(result.success and code > 0), status, result.nfev, 0.0)
+    local_optimum = out
     if polish:
         out = _polish(model, out, settings, progress)
     out = verify_fit(model, out, VERIFY_PHOTONS_FACTOR * settings.photons, settings.seed + 1000,
                      started=started)
+    out = _kept_polish(model, local_optimum, out)
     return replace(out, nfev=result.nfev + model.renders, seconds=result.seconds + out.seconds)
+
+
+def _kept_polish(model: ForwardModel, before: FitResult, after: FitResult) -> FitResult:
+    """The verified polished fit ``after``, or ``before`` (the polish's start) when that scores clearly better.
+
+    ``before`` is verified again with ``after``'s verification photons and seed (common random
+    numbers: the two renders' noise is partly shared). It is kept when it scores more than two
+    Monte Carlo errors of the difference (the two jackknife errors in quadrature, an upper bound
+    under common random numbers) above the polished point: a polish on renders far noisier than
+    the data can end worse than it started. ``status["polish"]["kept"]`` says which, with both
+    log-likelihoods. Measured on the two-lobe wax_mix sample (truth ``0.9*vmf:25+0.1*hg:-0.3``):
+    the response-surface polish of ``hg+iso``, its renders 120x noisier than the data, ended on
+    g's bound 0.98 fitted alone (-55,000 in log L at 7.68M photons) and among all families
+    (-77,900 at 1.92M), where an earlier local optimum, 0.88 ``hg:0.95`` + 0.12 iso, scores -35,800.
+    """
+    if "polish" not in after.status:
+        return after
+    t0 = time.perf_counter()
+    photons = int(after.status["verification_photons"])
+    seed = int(after.status["verification_seed"])
+    if (before.status.get("verification_photons"), before.status.get("verification_seed")) != (photons, seed):
+        before = verify_fit(model, before, photons, seed)
+    seconds = after.seconds + time.perf_counter() - t0
+    difference = before.log_likelihood - after.log_likelihood
+    margin = 2.0 * math.hypot(before.log_likelihood_stderr, after.log_likelihood_stderr)
+    kept = not difference > margin
+    record = {**after.status["polish"], "kept": kept, "polished_log_likelihood": after.log_likelihood,
+              "start_log_likelihood": before.log_likelihood}
+    if kept:
+        return replace(after, seconds=seconds, status={**after.status, "polish": record})
+    record["message"] = (f"{record.get('message', '')}; not kept: its start scores {difference:.0f} higher "
+                         f"(more than 2 se of the difference, {margin:.0f})")
+    verified = ("verification_photons", "verification_seed", "entry_shift")
+    status = {**{k: v for k, v in after.status.items() if k not in verified},
+              **{k: before.status[k] for k in verified if k in before.status}, "polish": record}
+    return replace(before, nfev=after.nfev + 1, seconds=seconds, success=after.success, status=status)
 
 
 def _search(model: ForwardModel, opt, start, photons: int, seed: int, stage: str, status: dict,
@@ -827,4 +865,5 @@ def polish_fit(measurement: Measurement, family: Family, result: FitResult,
     polished = _polish(model, result, settings, progress)
     if "polish" in polished.status:
         polished = verify_fit(model, polished, VERIFY_PHOTONS_FACTOR * settings.photons, settings.seed + 1000)
+        polished = _kept_polish(model, result, polished)
     return replace(polished, seconds=result.seconds + time.perf_counter() - t0)

@@ -4,6 +4,7 @@ unit-box point and the render seed, in place of ``ForwardModel.score`` (no traci
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from types import SimpleNamespace
 
 from fitting.likelihood import LikelihoodResult
 from fitting.optimise import ForwardModel
@@ -29,7 +30,7 @@ class AnalyticRenders(ABC):
         self.calls.append((unit, photons, seed, weighted))
         self.model.renders += 1
         value = self.value(unit, seed)
-        return LikelihoodResult(log_likelihood=value, scale=1.0, chi2=-2 * value, n_pixels=1000), None
+        return LikelihoodResult(log_likelihood=value, scale=1.0, chi2=-2 * value, n_pixels=1000), SimpleNamespace(skipped=())
 
     def install(self, monkeypatch) -> None:
         """Put :meth:`score` in the model's place."""

@@ -92,3 +92,36 @@ def test_the_polish_of_a_screened_fit_is_by_response_surfaces_at_the_local_stage
         "global": {"method": "crs2"}, "local": {"photons": 480_000}}), FitSettings(seed=1))
     assert crs2.status["polish"]["method"] == "bobyqa"
     assert crs2.status["polish"]["photons"] > 480_000
+
+
+def test_a_polish_that_ends_clearly_below_its_start_is_not_kept(stand_in, monkeypatch):
+    # the polish's end point is verified, its start verified again on the same photons and seed;
+    # the start is kept when it scores more than 2 se of the difference higher (here 13,500 in log L
+    # apart, 2 se = 141), the polished point otherwise
+    monkeypatch.setattr(stand_in.model, "log_likelihood_stderr", lambda render: 50.0)
+    fam = stand_in.model.family
+
+    def at(unit, status):
+        values = fam.from_unit(unit)
+        return FitResult(family=fam.name, parameters={n: float(v) for n, v in zip(fam.names, values)}, phase="",
+                         mean_cosine=0.0, D_C=0.0, C2=0.0, log_likelihood=0.0, chi2_per_pixel=0.0, scale=1.0,
+                         nfev=10, success=True, status=status, seconds=1.0)
+
+    top, down = OPTIMUM, OPTIMUM - 0.3 * RIDGE
+    polish = {"polish": {"method": "response_surface", "message": "response surfaces"}, "polish_share": 5.5}
+    worse = optimise.verify_fit(stand_in.model, at(down, dict(polish)), 480_000, 1001)
+    kept = optimise._kept_polish(stand_in.model, at(top, {}), worse)
+    assert np.allclose(fam.to_unit([kept.parameters[n] for n in fam.names]), top)
+    assert kept.status["polish"]["kept"] is False and "not kept" in kept.status["polish"]["message"]
+    assert kept.status["verification_photons"] == 480_000 and kept.status["verification_seed"] == 1001
+    assert kept.log_likelihood == kept.status["polish"]["start_log_likelihood"] > -1_000
+    assert kept.status["polish"]["polished_log_likelihood"] < -10_000
+    better = optimise.verify_fit(stand_in.model, at(top, dict(polish)), 480_000, 1001)
+    kept = optimise._kept_polish(stand_in.model, at(down, {}), better)
+    assert np.allclose(fam.to_unit([kept.parameters[n] for n in fam.names]), top)
+    assert kept.status["polish"]["kept"] is True
+    # a fit that was not polished is returned as it is, with no second render
+    renders = stand_in.model.renders
+    plain = optimise.verify_fit(stand_in.model, at(top, {}), 480_000, 1001)
+    assert optimise._kept_polish(stand_in.model, at(down, {}), plain) is plain
+    assert stand_in.model.renders == renders + 1

@@ -262,11 +262,12 @@ def test_a_given_entry_point_stays_where_the_sidecar_put_it():
 def test_a_rival_of_the_other_forward_kind_the_winners_polish_could_have_beaten_is_polished_too(monkeypatch):
     # stand-ins: vmf leads unpolished (-1000) and its polish gains 150; hg+vmf (an HG forward lobe)
     # then trails it by 190 in log L (380 in BIC), under RACE_GAIN_FACTOR x the gain (600 in BIC:
-    # its own noisy optimum may cost it more), is polished, gains 300 and wins. vmf+iso (-1010)
-    # trails the polished hg+vmf by 270 (549 in BIC), within 2 x the gain, but its forward lobe is
-    # vMF's, polished already: it is left as it is, and so is hg+iso (-1060), of hg+vmf's kind
-    # though neither nests the other; hg+hg trails by 5,260, beyond any polish gain
-    table = {"vmf": (-1000.0, -850.0), "hg+vmf": (-1040.0, -740.0), "vmf+iso": (-1010.0, -700.0),
+    # its own noisy optimum may cost it more), is polished, gains 300 and wins. vmf+iso (-1010), of
+    # the kind that lost, trails the polished hg+vmf by 270 (549 in BIC), within 2 x the gain: it is
+    # the vMF kind's second rival, polished to -800, still behind; the cap of two per kind is then
+    # reached. hg+iso (-1060), of the winner's kind, is left as it is; hg+hg trails by 5,260, beyond
+    # any polish gain
+    table = {"vmf": (-1000.0, -850.0), "hg+vmf": (-1040.0, -740.0), "vmf+iso": (-1010.0, -800.0),
              "hg+iso": (-1060.0, -600.0), "hg+hg": (-6000.0, -5000.0)}
     polished = []
 
@@ -286,11 +287,13 @@ def test_a_rival_of_the_other_forward_kind_the_winners_polish_could_have_beaten_
                         progress=None, polish=True: replace(result, log_likelihood=table[fam.name][0]))
     monkeypatch.setattr(selection, "refine_verification", lambda measurement, fam, result, factor=4: result)
     report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), list(table))
-    assert polished == ["vmf", "hg+vmf"]
+    assert selection.POLISH_RIVALS_PER_KIND == 2
+    assert polished == ["vmf", "hg+vmf", "vmf+iso"]
     assert report.best["family"] == "hg+vmf"
     by_name = {e["family"]: e for e in report.families}
     assert by_name["hg+vmf"]["status"]["polish_gain"] == pytest.approx(300.0)
-    assert "polish_gain" not in by_name["vmf+iso"]["status"] and "polish_gain" not in by_name["hg+iso"]["status"]
+    assert by_name["vmf+iso"]["status"]["polish_gain"] == pytest.approx(210.0)
+    assert "polish_gain" not in by_name["hg+iso"]["status"] and "polish_gain" not in by_name["hg+hg"]["status"]
 
 
 def test_a_rival_is_not_polished_when_the_winners_polish_gained_nothing(stand_in_fits):
@@ -366,7 +369,8 @@ def test_a_larger_family_of_the_winners_kind_trailing_within_the_noise_is_not_re
                         _fake_result(fam.name, table[fam.name], 5.0))
     monkeypatch.setattr(ms, "refine_verification", lambda measurement, fam, result, factor=4:
                         refined.append(fam.name) or result)
-    for names, expected in ((["hg", "hg+iso"], []), (["hg", "hg+iso", "vmf"], ["hg", "vmf"])):
+    # (the stand-in's refinement changes nothing: vmf stays too close, refined in every round)
+    for names, expected in ((["hg", "hg+iso"], []), (["hg", "hg+iso", "vmf"], sorted(["hg", "vmf"] * ms.REFINE_ROUNDS))):
         refined.clear()
         report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), names)
         assert report.best["family"] == "hg"
@@ -406,3 +410,61 @@ def test_the_cli_and_the_report_say_which_families_sit_at_their_lobes_optimum(st
     assert race_notes(report) == ["at their single lobe's optimum (w = 1; their own fits found no better "
                                   "mixture): hg+iso (hg)"]
     assert FitReport.from_json(report.to_json()).at_nested_lobe == {"hg+iso": "hg"}
+
+
+def test_a_simpler_family_trailing_the_other_kinds_best_is_not_chosen_for_the_leaders_kind():
+    # wax_mix at the default budget (benchmarks/results/fit_wax_mix_basins.md): the noisy hg+hg
+    # verification led (-27,713 +- 5,465), vmf+hg followed (-30,699 +- 680) and hg+iso, simpler and
+    # of the leader's kind, trailed both (-34,629 +- 6,320) but was within the noise of the leader,
+    # so it won. A family behind the other kind's best is no answer for the leader's kind: hg+hg wins
+    results = {"hg+hg": _fake_result("hg+hg", -27_713.0, 5_465.0), "vmf+hg": _fake_result("vmf+hg", -30_699.0, 680.0),
+               "hg+iso": _fake_result("hg+iso", -34_629.0, 6_320.0)}
+    families = {name: family(name) for name in results}
+    entries = selection._ranked(results, families, 36_000)
+    assert [e["family"] for e in entries] == ["hg+hg", "vmf+hg", "hg+iso"]
+    assert set(selection._too_close(entries)) == {"vmf+hg", "hg+iso"}
+    assert selection._chosen(entries, families)["family"] == "hg+hg"
+    # ahead of vmf+hg, the simpler hg+iso is the leader's kind's answer again
+    results["hg+iso"] = _fake_result("hg+iso", -29_000.0, 6_320.0)
+    entries = selection._ranked(results, families, 36_000)
+    assert selection._chosen(entries, families)["family"] == "hg+iso"
+
+
+def test_the_rival_polished_is_the_other_kinds_best_by_its_bics_upper_bound(monkeypatch):
+    # hg leads and its polish gains 400; of the vMF-forward rivals within reach, vmf+iso is ahead by
+    # its point estimate (-1,050) but noisy (+- 600), vmf+hg 50 behind it with an error of 10: by
+    # their BICs' upper bounds (+ 2 se) vmf+hg is the better, and the one polished first; its
+    # polish (+1,000) puts it first, so no other vMF rival is polished
+    table = {"hg": (-1000.0, 5.0), "vmf+iso": (-1050.0, 600.0), "vmf+hg": (-1100.0, 10.0), "vmf": (-9000.0, 5.0)}
+    gains = {"hg": 400.0, "vmf+hg": 1000.0}
+    polished = []
+
+    def polish_fit(measurement, fam, result, settings=None, progress=None):
+        polished.append(fam.name)
+        return replace(result, log_likelihood=result.log_likelihood + gains.get(fam.name, 0.0))
+
+    monkeypatch.setattr(selection, "fit_family", lambda measurement, fam, settings=None, progress=None, polish=True,
+                        start=None: _fake_result(fam.name, *table[fam.name]))
+    monkeypatch.setattr(selection, "polish_fit", polish_fit)
+    monkeypatch.setattr(selection, "refine_verification", lambda measurement, fam, result, factor=4: result)
+    report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), ["hg", "vmf+iso", "vmf+hg"])
+    assert polished == ["hg", "vmf+hg"]
+    assert report.best["family"] == "vmf+hg"
+
+
+@pytest.mark.parametrize("name, expected", [("wax_vmf", "apple"), ("wax_mix", "teardrop"), ("soap_hg", "teardrop")])
+def test_the_winner_predicts_the_shape_class_of_its_own_renders_glow(name, expected):
+    # at each sample's truth: wax vmf:10 wraps light round the entry point (an apple, Fig. 3); in
+    # wax_mix (0.9 vmf:25 + 0.1 hg:-0.3) the backward share fills the trough in, and the sample's
+    # contours say teardrop (0.88), as a class by family ("apple" for any forward vMF lobe) did not
+    import json
+
+    from acquisition.contour_report import measure_contours
+    from renderer.phase import parse_phase
+    from renderer.phase.families import family_of
+
+    measurement = load_measurement(SAMPLES / f"{name}.dng")
+    fam, values = family_of(parse_phase(json.loads((SAMPLES / f"{name}.truth.json").read_text())["phase"]))
+    entry = {"parameters": dict(zip(fam.names, map(float, values)))}
+    predicted = selection.predicted_shape(measurement, family(fam.name), entry)
+    assert predicted.shape_class == expected == measure_contours(measurement).shape.shape_class
