@@ -83,8 +83,9 @@ import numpy as np
 from acquisition.measurement import Measurement
 from acquisition.shape import ShapeClass, back_trough, classify_contours
 from renderer.phase.families import FAMILIES, Family, family
-from fitting.optimise import (POLISH_TARGET_SHARE, VERIFY_PHOTONS_FACTOR, FitResult, FitSettings, ForwardModel,
-                              continue_fit, fit_family, global_fit, nested_start, polish_fit, refine_verification)
+from fitting.optimise import (POLISH_TARGET_SHARE, VERIFY_MAX_PHOTONS_FACTOR, VERIFY_PHOTONS_FACTOR, FitResult,
+                              FitSettings, ForwardModel, continue_fit, fit_family, global_fit, nested_start,
+                              polish_fit, refine_verification)
 
 __all__ = ["FitReport", "fit_families", "predicted_shape", "DISTINGUISHABLE_BIC", "REFINE_ROUNDS", "RACE_MIN_REFINED",
            "RACE_GAIN_FACTOR", "COLLAPSED_SHARE", "POLISH_RIVALS_PER_KIND"]
@@ -214,11 +215,14 @@ def fit_families(measurement: Measurement, names: list[str] | None = None, fit_m
                         stage_progress)
     entries = _ranked(results, families, n_pixels)
     entries = _polish_contenders(measurement, families, results, entries, settings, n_pixels, progress)
+    refine_cap = VERIFY_MAX_PHOTONS_FACTOR * (settings or FitSettings()).photons
     for _ in range(REFINE_ROUNDS):
         close = _undecided(entries, families)
         if not close:
             break
         for name in dict.fromkeys([entries[0]["family"], _chosen(entries, families)["family"], *close]):
+            if results[name].status.get("verification_photons", 0) >= refine_cap:
+                continue  # at the verification's cap already (fitting.optimise.VERIFY_MAX_PHOTONS_FACTOR)
             if progress is not None:
                 progress({"family": name, "stage": "verification", "nfev": results[name].nfev,
                           "best_log_likelihood": results[name].log_likelihood})

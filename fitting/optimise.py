@@ -47,7 +47,10 @@ three stages with a growing photon budget:
    with the data's variance alone as weights, is the one reported, with its
    Monte Carlo standard error (:meth:`ForwardModel.log_likelihood_stderr`).
    The likelihood is unbiased at any photon count (``fitting.likelihood``),
-   so more photons only shrink that error; model selection asks for them
+   so more photons only shrink that error: a render whose error exceeds
+   ``VERIFY_STDERR_FACTOR`` x the data's own spread of log L is rendered again
+   with the photons that bring it there (:func:`verify_quietly`, at most
+   ``VERIFY_MAX_PHOTONS_FACTOR`` x), and model selection asks for more
    where two families are too close to call (:func:`refine_verification`,
    ``fitting.model_selection``), not for every family.
 
@@ -84,7 +87,8 @@ from renderer.slab_tracer import TracerSettings, render_slab
 
 __all__ = ["FitResult", "FitSettings", "fit_family", "global_fit", "continue_fit", "ForwardModel", "verify_fit",
            "refine_verification", "polish_fit", "nested_start", "screen_and_race", "response_surface_polish",
-           "surface_design_points", "VERIFY_PHOTONS_FACTOR"]
+           "surface_design_points", "VERIFY_PHOTONS_FACTOR",
+           "verify_quietly", "VERIFY_STDERR_FACTOR", "VERIFY_MAX_PHOTONS_FACTOR"]
 
 _NLOPT_MESSAGES = {
     nlopt.SUCCESS: "success", nlopt.STOPVAL_REACHED: "stopval reached",
@@ -230,6 +234,18 @@ POLISH_EVALUATIONS_FACTOR = 2
 POLISH_SEED_OFFSET = 500
 #: Photons of the verification render, in multiples of ``FitSettings.photons``.
 VERIFY_PHOTONS_FACTOR = 16
+#: A fit's verification (:func:`verify_quietly`) is rendered again with more photons while its Monte
+#: Carlo error exceeds ``VERIFY_STDERR_FACTOR`` x sqrt(n / 2), the sampling spread of the data's own
+#: log-likelihood over n pixels (-2 log L is chi-square with n degrees of freedom), at most
+#: ``VERIFY_MAX_PHOTONS_FACTOR`` x ``FitSettings.photons``: the families' log-likelihoods are then
+#: compared near the data's precision, not the renders'. A sharp lobe's renders are spiky: on the
+#: two-lobe wax_mix sample (9,182 valid cells, sqrt(n / 2) = 68, a target of 542) the jackknife
+#: errors at 480k photons were 680-1,300 for vMF-forward fits and 5,500-10,500 for HG-forward ones
+#: (g 0.92-0.95), 150-650 at 7.68M; on the 256 x 256 soap benchmark truth (16,384 cells, a target
+#: of 724) 120-300 at 480k, which stay as they are. 8 rather than 4 (a target of 271 on wax_mix
+#: would take every one of its fits to the cap, 16 s each; the close calls are refined anyway).
+VERIFY_STDERR_FACTOR = 8.0
+VERIFY_MAX_PHOTONS_FACTOR = 256
 #: :func:`global_fit`'s verification: photons (multiples of ``FitSettings.photons``) and seed offset
 #: (a render's photons are the first of a larger render's with the same seed: a new seed, so the
 #: two verifications are independent).
@@ -576,8 +592,7 @@ def continue_fit(measurement: Measurement, family: Family, result: FitResult,
     local_optimum = out
     if polish:
         out = _polish(model, out, settings, progress)
-    out = verify_fit(model, out, VERIFY_PHOTONS_FACTOR * settings.photons, settings.seed + 1000,
-                     started=started)
+    out = verify_quietly(model, out, settings, started=started)
     out = _kept_polish(model, local_optimum, out)
     return replace(out, nfev=result.nfev + model.renders, seconds=result.seconds + out.seconds)
 
@@ -841,6 +856,30 @@ def verify_fit(model: ForwardModel, result: FitResult, photons: int, seed: int,
                    log_likelihood_stderr=model.log_likelihood_stderr(render))
 
 
+def verify_quietly(model: ForwardModel, result: FitResult, settings: FitSettings,
+                   started: float | None = None) -> FitResult:
+    """A fit's verification (:func:`verify_fit`, ``VERIFY_PHOTONS_FACTOR`` x the photons, seed
+    ``FitSettings.seed`` + 1000), rendered once more with more photons when its error is too large.
+
+    The target is ``VERIFY_STDERR_FACTOR`` x sqrt(n / 2) for the measurement's n valid pixels.
+    The second render's photons are predicted from the first's error as if it fell as
+    1 / sqrt(photons) (it falls faster where the render's noise dominates the residuals), in
+    powers of 4 up to ``VERIFY_MAX_PHOTONS_FACTOR`` x ``FitSettings.photons``.
+    """
+    photons = VERIFY_PHOTONS_FACTOR * settings.photons
+    seed = settings.seed + 1000
+    out = verify_fit(model, result, photons, seed, started=started)
+    target = VERIFY_STDERR_FACTOR * math.sqrt(max(int(model.measurement.valid.sum()), 1) / 2.0)
+    cap = VERIFY_MAX_PHOTONS_FACTOR * settings.photons
+    stderr = out.log_likelihood_stderr
+    if not stderr > target or photons >= cap:
+        return out
+    factor = 4 ** math.ceil(math.log((stderr / target) ** 2, 4))
+    t0 = time.perf_counter()
+    again = verify_fit(model, result, int(min(cap, factor * photons)), seed)
+    return replace(again, nfev=out.nfev + 1, seconds=out.seconds + time.perf_counter() - t0)
+
+
 def refine_verification(measurement: Measurement, family: Family, result: FitResult,
                         factor: int = 4) -> FitResult:
     """Verify ``result`` again with ``factor`` x its verification photons and a new seed.
@@ -864,6 +903,6 @@ def polish_fit(measurement: Measurement, family: Family, result: FitResult,
     t0 = time.perf_counter()
     polished = _polish(model, result, settings, progress)
     if "polish" in polished.status:
-        polished = verify_fit(model, polished, VERIFY_PHOTONS_FACTOR * settings.photons, settings.seed + 1000)
+        polished = verify_quietly(model, polished, settings)
         polished = _kept_polish(model, result, polished)
     return replace(polished, seconds=result.seconds + time.perf_counter() - t0)

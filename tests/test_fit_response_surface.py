@@ -125,3 +125,25 @@ def test_a_polish_that_ends_clearly_below_its_start_is_not_kept(stand_in, monkey
     plain = optimise.verify_fit(stand_in.model, at(top, {}), 480_000, 1001)
     assert optimise._kept_polish(stand_in.model, at(down, {}), plain) is plain
     assert stand_in.model.renders == renders + 1
+
+
+@pytest.mark.parametrize("stderr_at_480k, photons", [(300.0, [480_000]), (1_000.0, [480_000, 1_920_000]),
+                                                     (6_000.0, [480_000, 7_680_000])])
+def test_a_verification_noisier_than_the_datas_own_spread_is_rendered_again_with_more_photons(
+        stand_in, monkeypatch, stderr_at_480k, photons):
+    # the target: VERIFY_STDERR_FACTOR x sqrt(n / 2) (wax_mix's cells: 8 x sqrt(9,182 / 2) = 542); the second
+    # render's photons as if the error fell as 1 / sqrt(photons), in powers of 4, at most 256 x 30,000
+    model = stand_in.model
+    n = int(model.measurement.valid.sum())
+    assert optimise.VERIFY_STDERR_FACTOR * np.sqrt(n / 2) == pytest.approx(542, abs=2)
+    monkeypatch.setattr(model, "log_likelihood_stderr",
+                        lambda render: stderr_at_480k * np.sqrt(480_000 / stand_in.calls[-1][1]))
+    fam = model.family
+    result = FitResult(family=fam.name, parameters={n: float(v) for n, v in zip(fam.names, fam.from_unit(OPTIMUM))},
+                       phase="", mean_cosine=0.0, D_C=0.0, C2=0.0, log_likelihood=0.0, chi2_per_pixel=0.0, scale=1.0,
+                       nfev=10, success=True, status={}, seconds=0.0)
+    verified = optimise.verify_quietly(model, result, FitSettings())
+    assert [c[1] for c in stand_in.calls] == photons
+    assert {c[2] for c in stand_in.calls} == {FitSettings().seed + 1000}
+    assert verified.status["verification_photons"] == photons[-1]
+    assert verified.nfev == 10 + len(photons)

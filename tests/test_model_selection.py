@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import replace
 from pathlib import Path
 
@@ -15,6 +16,7 @@ from fitting.optimise import FitResult, FitSettings
 from renderer.phase.families import family
 
 SAMPLES = Path(__file__).resolve().parents[1] / "samples"
+FULL = os.environ.get("SLABFIT_SLOW", "reduced") == "full"
 
 
 def _fake_result(name: str, log_likelihood: float, stderr: float, values=None) -> FitResult:
@@ -468,3 +470,33 @@ def test_the_winner_predicts_the_shape_class_of_its_own_renders_glow(name, expec
     entry = {"parameters": dict(zip(fam.names, map(float, values)))}
     predicted = selection.predicted_shape(measurement, family(fam.name), entry)
     assert predicted.shape_class == expected == measure_contours(measurement).shape.shape_class
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not FULL, reason="all eight families on wax_mix take ~10 minutes: SLABFIT_SLOW=full")
+def test_all_families_on_the_two_lobe_wax_sample_agree_with_its_contours_on_resolved_numbers():
+    # wax_mix: truth 0.9*vmf:25+0.1*hg:-0.3, a teardrop glow (the backward share fills the trough).
+    # Before session 15 the 480k-photon verifications of the HG-forward fits (errors 5,000-10,000
+    # in log L) made every family indistinguishable and the simplest of the luckiest kind won
+    # (hg+iso, D_C 0.103 off; with two refinement rounds alone hg+hg, 0.130 off). With quiet
+    # verifications (fitting.optimise.verify_quietly), the polish guard and the render's shape
+    # class, measured in session 15: hg+hg (0.929 hg:0.919 + 0.071 hg:-0.41) at -28,597 +- 243, every
+    # other family >= 8,300 behind in BIC; C-bar 0.009 and D_C 0.061 off (562 s). The 0.05
+    # in D_C is not met by the all-families winner on this sample (its own family is:
+    # test_fit_polish), hence the bound of 0.08 here: it checks the winner's appearance is that of
+    # a converged fit of the glow, not a noisy pick (0.103, 0.130)
+    import json
+
+    from acquisition.contour_report import measure_contours
+    from renderer.phase import parse_phase
+
+    measurement = load_measurement(SAMPLES / "wax_mix.dng")
+    truth = parse_phase(json.loads((SAMPLES / "wax_mix.truth.json").read_text())["phase"])
+    contours = measure_contours(measurement).shape.shape_class
+    report = fit_families(measurement, settings=FitSettings(), shape_class=contours)
+    assert contours == "teardrop" and report.shape_agrees is True
+    assert abs(report.best["mean_cosine"] - truth.mean_cosine) <= 0.02
+    assert abs(report.best["D_C"] - truth.D_C) <= 0.08
+    winner_kind = next(e for e in report.families if e["family"] == report.best["family"])["has_vmf_forward_lobe"]
+    assert all(e["has_vmf_forward_lobe"] == winner_kind for e in report.families
+               if e["family"] in report.indistinguishable)
