@@ -25,7 +25,8 @@ to call after that, where refining could change the winner (:func:`_undecided`),
 again with 4x the photons, with the winner
 (``REFINE_ROUNDS`` times at most; a new winner is polished in turn), so the
 verification's photons go where the ranking needs them: a clear winner costs
-one 16x render per family. (Refined before the polish, the pre-polish ranking's
+one 16x render per family (and one more where its error is over the target of
+``fitting.optimise.verify_quietly``: sharp glows). (Refined before the polish, the pre-polish ranking's
 close families were refined for nothing: the polish's gain, 2,000-5,000 in
 log L on the soap benchmark truth, separated them anyway; 11 s of 79.) Two rounds (from the 16x
 verification to 64x, then 256x ``FitSettings.photons``) because a sharp HG lobe's renders are far noisier than a vMF
