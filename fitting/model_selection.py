@@ -100,8 +100,10 @@ REFINE_ROUNDS = 2
 RACE_MIN_REFINED = 3
 RACE_GAIN_FACTOR = 2.0
 #: Families of the other forward kind than the winner's polished as its rivals, at most
-#: (:func:`_polish_contenders`).
-POLISH_RIVALS_PER_KIND = 2
+#: (:func:`_polish_contenders`). 1: with 2, the 256 x 256 soap benchmark truth's all-families run
+#: took 198 s against 109 s (a second HG rival, ``hg+iso``, polished for nothing, and the
+#: refinements that followed), and on wax_mix no rival was polished either way.
+POLISH_RIVALS_PER_KIND = 1
 #: A two-component family whose global optimum gives its second component at most this weight has
 #: collapsed onto its nested lobe; the race does not refine it (:func:`_race`).
 COLLAPSED_SHARE = 1e-3
@@ -327,13 +329,14 @@ def _polish_contenders(measurement, families, results, entries, settings, n_pixe
     shape-class question: teardrop or apple, Sec. 3.2 and Fig. 3) is polished, the best of its
     kind by its BIC's upper bound first (plus twice its error: a lucky noisy verification does not
     choose it), then, while none of the polished ones leads, the next, ``POLISH_RIVALS_PER_KIND``
-    at most: a polish's gain is the family's own, and the kind's best unpolished need not be its
-    best polished. Measured on the two-lobe ``wax_mix`` sample (truth ``0.9*vmf:25+0.1*hg:-0.3``,
-    log L -24,600 at 7.68M photons): with one rival, ``vmf+iso`` was polished (to -30,900) and
-    ``vmf+hg``, left at its local optimum (-35,900), lost the kind to a polished ``hg+hg``
-    (-30,200), while ``vmf+hg`` fitted alone and polished reaches -27,000 to -29,400 (seeds 1-6,
-    ``benchmarks/results/fit_wax_mix_basins.md``). When a rival's polish puts its kind first,
-    the other kind's rivals are polished in turn (the same cap). Families of one kind
+    at most (1: its measurements): a polish's gain is the family's own, and the kind's best
+    unpolished need not be its best polished. On the two-lobe ``wax_mix`` sample (truth
+    ``0.9*vmf:25+0.1*hg:-0.3``, log L -24,600 at 7.68M photons) ``vmf+iso`` was polished (to
+    -30,900) and ``vmf+hg``, left at its local optimum (-35,900), lost the kind to a polished
+    ``hg+hg`` (-30,200), while ``vmf+hg`` fitted alone and polished reaches -27,000 to -29,400
+    (seeds 1-6, ``benchmarks/results/fit_wax_mix_basins.md``); with quiet verifications no rival
+    is polished there at all (the winner's polish is not kept: no gain). When a rival's polish puts
+    its kind first, the other kind's rivals are polished in turn (the same cap). Families of one kind
     differ by a second component (an isotropic or backward share), and their ranking at the
     polish's precision is the render noise's: polished, the one with an extra component fits that
     noise and wins by it (measured on that truth after the direction MIS, ``renderer.slab_tracer``:

@@ -261,14 +261,15 @@ def test_a_given_entry_point_stays_where_the_sidecar_put_it():
                      "entry_shift_px": [0.0, 0.0]}
 
 
-def test_a_rival_of_the_other_forward_kind_the_winners_polish_could_have_beaten_is_polished_too(monkeypatch):
+@pytest.mark.parametrize("rivals", [1, 2])
+def test_a_rival_of_the_other_forward_kind_the_winners_polish_could_have_beaten_is_polished_too(monkeypatch, rivals):
     # stand-ins: vmf leads unpolished (-1000) and its polish gains 150; hg+vmf (an HG forward lobe)
     # then trails it by 190 in log L (380 in BIC), under RACE_GAIN_FACTOR x the gain (600 in BIC:
     # its own noisy optimum may cost it more), is polished, gains 300 and wins. vmf+iso (-1010), of
-    # the kind that lost, trails the polished hg+vmf by 270 (549 in BIC), within 2 x the gain: it is
-    # the vMF kind's second rival, polished to -800, still behind; the cap of two per kind is then
-    # reached. hg+iso (-1060), of the winner's kind, is left as it is; hg+hg trails by 5,260, beyond
-    # any polish gain
+    # the kind that lost, trails the polished hg+vmf by 270 (549 in BIC), within 2 x the gain: with
+    # two rivals per kind it is the vMF kind's second, polished to -800, still behind; with one (the
+    # default) vmf was the kind's one. hg+iso (-1060), of the winner's kind, is left as it is; hg+hg
+    # trails by 5,260, beyond any polish gain
     table = {"vmf": (-1000.0, -850.0), "hg+vmf": (-1040.0, -740.0), "vmf+iso": (-1010.0, -800.0),
              "hg+iso": (-1060.0, -600.0), "hg+hg": (-6000.0, -5000.0)}
     polished = []
@@ -288,13 +289,14 @@ def test_a_rival_of_the_other_forward_kind_the_winners_polish_could_have_beaten_
     monkeypatch.setattr(selection, "continue_fit", lambda measurement, fam, result, settings=None,
                         progress=None, polish=True: replace(result, log_likelihood=table[fam.name][0]))
     monkeypatch.setattr(selection, "refine_verification", lambda measurement, fam, result, factor=4: result)
+    monkeypatch.setattr(selection, "POLISH_RIVALS_PER_KIND", rivals)
     report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), list(table))
-    assert selection.POLISH_RIVALS_PER_KIND == 2
-    assert polished == ["vmf", "hg+vmf", "vmf+iso"]
+    assert polished == ["vmf", "hg+vmf", "vmf+iso"][:1 + rivals]
     assert report.best["family"] == "hg+vmf"
     by_name = {e["family"]: e for e in report.families}
     assert by_name["hg+vmf"]["status"]["polish_gain"] == pytest.approx(300.0)
-    assert by_name["vmf+iso"]["status"]["polish_gain"] == pytest.approx(210.0)
+    if rivals == 2:
+        assert by_name["vmf+iso"]["status"]["polish_gain"] == pytest.approx(210.0)
     assert "polish_gain" not in by_name["hg+iso"]["status"] and "polish_gain" not in by_name["hg+hg"]["status"]
 
 
