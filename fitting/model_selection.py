@@ -84,9 +84,9 @@ import numpy as np
 from acquisition.measurement import Measurement
 from acquisition.shape import ShapeClass, back_trough, classify_contours
 from renderer.phase.families import FAMILIES, Family, family
-from fitting.optimise import (POLISH_TARGET_SHARE, VERIFY_MAX_PHOTONS_FACTOR, VERIFY_PHOTONS_FACTOR, FitResult,
-                              FitSettings, ForwardModel, continue_fit, fit_family, global_fit, nested_start,
-                              polish_fit, refine_verification)
+from fitting.optimise import (POLISH_TARGET_SHARE, VERIFY_MAX_PHOTONS_FACTOR, VERIFY_PHOTONS_FACTOR,
+                              VERIFY_SEED_OFFSET, FitResult, FitSettings, ForwardModel, continue_fit, fit_family,
+                              global_fit, nested_start, polish_fit, refine_verification)
 
 __all__ = ["FitReport", "fit_families", "predicted_shape", "DISTINGUISHABLE_BIC", "REFINE_ROUNDS", "RACE_MIN_REFINED",
            "RACE_GAIN_FACTOR", "COLLAPSED_SHARE", "POLISH_RIVALS_PER_KIND"]
@@ -265,7 +265,7 @@ def predicted_shape(measurement: Measurement, fam: Family, entry: dict,
     settings = settings or FitSettings()
     model = ForwardModel(measurement, fam)
     values = np.array([entry["parameters"][n] for n in fam.names])
-    render = model.render(values, VERIFY_PHOTONS_FACTOR * settings.photons, settings.seed + 1000)
+    render = model.render(values, VERIFY_PHOTONS_FACTOR * settings.photons, settings.seed + VERIFY_SEED_OFFSET)
     image, variance = measurement.cells_from_render(render.radiance, render.stderr**2, render.batch_radiance)
     trough = back_trough(image, measurement.registration, measurement.pixel_pitch_mm, variance)
     return classify_contours([], trough)

@@ -88,7 +88,7 @@ from renderer.slab_tracer import TracerSettings, render_slab
 __all__ = ["FitResult", "FitSettings", "fit_family", "global_fit", "continue_fit", "ForwardModel", "verify_fit",
            "refine_verification", "polish_fit", "nested_start", "screen_and_race", "response_surface_polish",
            "surface_design_points", "VERIFY_PHOTONS_FACTOR",
-           "verify_quietly", "VERIFY_STDERR_FACTOR", "VERIFY_MAX_PHOTONS_FACTOR"]
+           "VERIFY_SEED_OFFSET", "verify_quietly", "VERIFY_STDERR_FACTOR", "VERIFY_MAX_PHOTONS_FACTOR"]
 
 _NLOPT_MESSAGES = {
     nlopt.SUCCESS: "success", nlopt.STOPVAL_REACHED: "stopval reached",
@@ -232,8 +232,11 @@ POLISH_EVALUATIONS_FACTOR = 2
 #: The polish's renders are on ``FitSettings.seed`` + this (its own common random numbers; the
 #: response surfaces' rounds on this + 0, 1, ...).
 POLISH_SEED_OFFSET = 500
-#: Photons of the verification render, in multiples of ``FitSettings.photons``.
+#: Photons of the verification render, in multiples of ``FitSettings.photons``, and its seed's
+#: offset from ``FitSettings.seed`` (the search stages' renders are on the seed and the polish's on
+#: ``POLISH_SEED_OFFSET``: the verification's noise is its own).
 VERIFY_PHOTONS_FACTOR = 16
+VERIFY_SEED_OFFSET = 1000
 #: A fit's verification (:func:`verify_quietly`) is rendered again with more photons while its Monte
 #: Carlo error exceeds ``VERIFY_STDERR_FACTOR`` x sqrt(n / 2), the sampling spread of the data's own
 #: log-likelihood over n pixels (-2 log L is chi-square with n degrees of freedom), at most
@@ -615,7 +618,8 @@ def _kept_polish(model: ForwardModel, before: FitResult, after: FitResult) -> Fi
     t0 = time.perf_counter()
     photons = int(after.status["verification_photons"])
     seed = int(after.status["verification_seed"])
-    if (before.status.get("verification_photons"), before.status.get("verification_seed")) != (photons, seed):
+    rendered = (before.status.get("verification_photons"), before.status.get("verification_seed")) != (photons, seed)
+    if rendered:
         before = verify_fit(model, before, photons, seed)
     seconds = after.seconds + time.perf_counter() - t0
     difference = before.log_likelihood - after.log_likelihood
@@ -630,7 +634,7 @@ def _kept_polish(model: ForwardModel, before: FitResult, after: FitResult) -> Fi
     verified = ("verification_photons", "verification_seed", "entry_shift")
     status = {**{k: v for k, v in after.status.items() if k not in verified},
               **{k: before.status[k] for k in verified if k in before.status}, "polish": record}
-    return replace(before, nfev=after.nfev + 1, seconds=seconds, success=after.success, status=status)
+    return replace(before, nfev=after.nfev + int(rendered), seconds=seconds, success=after.success, status=status)
 
 
 def _search(model: ForwardModel, opt, start, photons: int, seed: int, stage: str, status: dict,
@@ -859,7 +863,8 @@ def verify_fit(model: ForwardModel, result: FitResult, photons: int, seed: int,
 def verify_quietly(model: ForwardModel, result: FitResult, settings: FitSettings,
                    started: float | None = None) -> FitResult:
     """A fit's verification (:func:`verify_fit`, ``VERIFY_PHOTONS_FACTOR`` x the photons, seed
-    ``FitSettings.seed`` + 1000), rendered once more with more photons when its error is too large.
+    ``FitSettings.seed`` + ``VERIFY_SEED_OFFSET``), rendered once more with more photons when its
+    error is too large.
 
     The target is ``VERIFY_STDERR_FACTOR`` x sqrt(n / 2) for the measurement's n valid pixels.
     The second render's photons are predicted from the first's error as if it fell as
@@ -867,7 +872,7 @@ def verify_quietly(model: ForwardModel, result: FitResult, settings: FitSettings
     powers of 4 up to ``VERIFY_MAX_PHOTONS_FACTOR`` x ``FitSettings.photons``.
     """
     photons = VERIFY_PHOTONS_FACTOR * settings.photons
-    seed = settings.seed + 1000
+    seed = settings.seed + VERIFY_SEED_OFFSET
     out = verify_fit(model, result, photons, seed, started=started)
     target = VERIFY_STDERR_FACTOR * math.sqrt(max(int(model.measurement.valid.sum()), 1) / 2.0)
     cap = VERIFY_MAX_PHOTONS_FACTOR * settings.photons

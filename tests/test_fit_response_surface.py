@@ -116,6 +116,13 @@ def test_a_polish_that_ends_clearly_below_its_start_is_not_kept(stand_in, monkey
     assert kept.status["verification_photons"] == 480_000 and kept.status["verification_seed"] == 1001
     assert kept.log_likelihood == kept.status["polish"]["start_log_likelihood"] > -1_000
     assert kept.status["polish"]["polished_log_likelihood"] < -10_000
+    assert kept.nfev == worse.nfev + 1  # the start's render on the polished point's photons and seed
+    # a start verified on those already is not rendered again
+    start = optimise.verify_fit(stand_in.model, at(top, {}), 480_000, 1001)
+    renders = stand_in.model.renders
+    kept = optimise._kept_polish(stand_in.model, start, worse)
+    assert kept.status["polish"]["kept"] is False and stand_in.model.renders == renders
+    assert kept.nfev == worse.nfev
     better = optimise.verify_fit(stand_in.model, at(top, dict(polish)), 480_000, 1001)
     kept = optimise._kept_polish(stand_in.model, at(down, {}), better)
     assert np.allclose(fam.to_unit([kept.parameters[n] for n in fam.names]), top)
@@ -144,6 +151,6 @@ def test_a_verification_noisier_than_the_datas_own_spread_is_rendered_again_with
                        nfev=10, success=True, status={}, seconds=0.0)
     verified = optimise.verify_quietly(model, result, FitSettings())
     assert [c[1] for c in stand_in.calls] == photons
-    assert {c[2] for c in stand_in.calls} == {FitSettings().seed + 1000}
+    assert {c[2] for c in stand_in.calls} == {FitSettings().seed + optimise.VERIFY_SEED_OFFSET}
     assert verified.status["verification_photons"] == photons[-1]
     assert verified.nfev == 10 + len(photons)
