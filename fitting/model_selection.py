@@ -319,24 +319,27 @@ def _polish_contenders(measurement, families, results, entries, settings, n_pixe
     The polish (``fitting.optimise``, stage 3) moves a fit from an optimum of noisy renders to
     the data's, and its log-likelihood gains by as much as that noise had cost. A rival left
     unpolished carries the same handicap, maybe a larger one: while it trails the polished winner
-    by less than ``RACE_GAIN_FACTOR`` x the largest polish gain seen (in BIC, as the race
-    allows for local gains) plus twice the difference's Monte Carlo error, it is polished too.
-    Measured on the 256 x 256 soap benchmark truth
-    (``hg:0.5``): the winner's polish alone handed the win to ``hg+iso`` (0.94 hg:0.528 + 0.06 iso)
-    over an unpolished ``hg`` whose local optimum was 1,400 in log L below the truth's.
+    by less than ``RACE_GAIN_FACTOR`` x the largest gain seen (in BIC, as the race allows for local
+    gains) plus twice the difference's Monte Carlo error, it is polished too. The gains are the
+    polishes' and the race's local stages' (``status["local"]["gain"]``, :func:`_race`): a winner
+    whose polish is not kept gained nothing (``fitting.optimise._kept_polish``), yet a rival's local
+    stage may have stopped far short of its family's best. Measured on the 256 x 256 soap benchmark
+    truth (``hg:0.5``): the winner's polish alone handed the win to ``hg+iso`` (0.94 hg:0.528 + 0.06
+    iso) over an unpolished ``hg`` whose local optimum was 1,400 in log L below the truth's.
 
     Only a rival whose forward lobe is of the other kind than the winner's (HG or vMF: the
-    shape-class question: teardrop or apple, Sec. 3.2 and Fig. 3) is polished, the best of its
-    kind by its BIC's upper bound first (plus twice its error: a lucky noisy verification does not
-    choose it), then, while none of the polished ones leads, the next, ``POLISH_RIVALS_PER_KIND``
-    at most (1: its measurements): a polish's gain is the family's own, and the kind's best
-    unpolished need not be its best polished. On the two-lobe ``wax_mix`` sample (truth
-    ``0.9*vmf:25+0.1*hg:-0.3``, log L -24,600 at 7.68M photons) ``vmf+iso`` was polished (to
-    -30,900) and ``vmf+hg``, left at its local optimum (-35,900), lost the kind to a polished
-    ``hg+hg`` (-30,200), while ``vmf+hg`` fitted alone and polished reaches -27,000 to -29,400
-    (seeds 1-6, ``benchmarks/results/fit_wax_mix_basins.md``); with quiet verifications no rival
-    is polished there at all (the winner's polish is not kept: no gain). When a rival's polish puts
-    its kind first, the other kind's rivals are polished in turn (the same cap). Families of one kind
+    shape-class question: teardrop or apple, Sec. 3.2 and Fig. 3) is polished: the kind's most
+    general family first (the most parameters: it holds the kind's smaller ones, a lobe at ``w = 1``,
+    an isotropic share as a backward HG lobe at ``g_b = 0``), the best by its BIC's upper bound
+    among equals (plus twice its error: a lucky noisy verification does not choose it), then,
+    while none of the polished ones leads, the next, ``POLISH_RIVALS_PER_KIND`` at most (1: its
+    measurements). Ranked by their unpolished optima, a smaller family's lead is its local stage's
+    luck: on the two-lobe ``wax_mix`` sample (truth ``0.9*vmf:25+0.1*hg:-0.3``, log L -24,600 at
+    7.68M photons) the race left ``vmf+iso`` at -32,772 and ``vmf+hg`` at -35,852 +- 323; polished,
+    ``vmf+iso`` reached -31,579 and ``vmf+hg`` -26,928 +- 203 (D_C 0.029 off), ahead of the polished
+    winner ``hg+hg`` (-28,598 +- 243, D_C 0.061 off), which no rival had been owed a polish against
+    (its own polish was not kept). When a rival's polish puts its kind first, the other kind's
+    rivals are polished in turn (the same cap). Families of one kind
     differ by a second component (an isotropic or backward share), and their ranking at the
     polish's precision is the render noise's: polished, the one with an extra component fits that
     noise and wins by it (measured on that truth after the direction MIS, ``renderer.slab_tracer``:
@@ -351,7 +354,8 @@ def _polish_contenders(measurement, families, results, entries, settings, n_pixe
     is always polished, of a polished kind or not (a refined ranking may put an unpolished one first).
     """
     polished = {name for name, r in results.items() if "polish_gain" in r.status}
-    gain = max([results[name].status["polish_gain"] for name in polished], default=0.0)
+    gain = max([results[name].status["polish_gain"] for name in polished]
+               + [r.status.get("local", {}).get("gain", 0.0) for r in results.values()], default=0.0)
     for _ in range(len(entries)):
         winner = _chosen(entries, families)
         kind = families[winner["family"]].has_vmf_forward_lobe
@@ -362,9 +366,10 @@ def _polish_contenders(measurement, families, results, entries, settings, n_pixe
                                            and rivals_polished < POLISH_RIVALS_PER_KIND))]
         if not contenders:
             break
-        # of the other kind's, the best by its BIC's upper bound (+2 se): a noisy verification's luck
-        # does not choose which family is polished
-        rival = winner if winner in contenders else min(contenders, key=_bic_upper_bound)
+        # of the other kind's, the most general family (it holds the kind's smaller ones), the best by
+        # its BIC's upper bound (+2 se) among equals: a noisy verification's luck does not choose it
+        rival = winner if winner in contenders else min(
+            contenders, key=lambda e: (-families[e["family"]].dimension, _bic_upper_bound(e)))
         if rival is not winner and (gain <= 0.0 or rival["bic"] - winner["bic"] > (
                 RACE_GAIN_FACTOR * 2.0 * gain + 2.0 * rival["delta_bic_stderr"])):
             break  # no polish gain: nothing unfair to make up for (a close call is refined instead)
@@ -468,7 +473,8 @@ def _race(measurement, families: dict, starts: dict, settings, stage_progress) -
     any refined family made in its local stage, plus four standard errors of the difference: its
     own local stage could not close that gap unless it gained far more than any other did. It is
     reported at its global optimum (a lower bound of its maximum log-likelihood), its status
-    saying why.
+    saying why. A refined family's ``status["local"]["gain"]`` is what its local stage gained in log L
+    over its verified global optimum (:func:`_polish_contenders` allows for it too).
     """
     order = sorted(starts, key=lambda name: -starts[name].log_likelihood)
     results, gains = {}, []
@@ -498,9 +504,11 @@ def _race(measurement, families: dict, starts: dict, settings, stage_progress) -
                 results[name] = replace(start, status={**start.status, "local": {
                     "code": 0, "message": message, "photons": 0, "skipped": True}})
                 continue
-        results[name] = continue_fit(measurement, families[name], start, settings,
-                                     progress=stage_progress(name), polish=False)
-        gains.append(results[name].log_likelihood - start.log_likelihood)
+        refined = continue_fit(measurement, families[name], start, settings, progress=stage_progress(name),
+                               polish=False)
+        gains.append(refined.log_likelihood - start.log_likelihood)
+        local = {**refined.status.get("local", {}), "gain": gains[-1]}
+        results[name] = replace(refined, status={**refined.status, "local": local})
     return {name: results[name] for name in starts}
 
 

@@ -435,11 +435,11 @@ def test_a_simpler_family_trailing_the_other_kinds_best_is_not_chosen_for_the_le
 
 
 def test_the_rival_polished_is_the_other_kinds_best_by_its_bics_upper_bound(monkeypatch):
-    # hg leads and its polish gains 400; of the vMF-forward rivals within reach, vmf+iso is ahead by
-    # its point estimate (-1,050) but noisy (+- 600), vmf+hg 50 behind it with an error of 10: by
-    # their BICs' upper bounds (+ 2 se) vmf+hg is the better, and the one polished first; its
-    # polish (+1,000) puts it first, so no other vMF rival is polished
-    table = {"hg": (-1000.0, 5.0), "vmf+iso": (-1050.0, 600.0), "vmf+hg": (-1100.0, 10.0), "vmf": (-9000.0, 5.0)}
+    # hg leads and its polish gains 400; of the vMF-forward rivals within reach, both of three
+    # parameters, vmf+vmf is ahead by its point estimate (-1,050) but noisy (+- 600), vmf+hg 50
+    # behind it with an error of 10: by their BICs' upper bounds (+ 2 se) vmf+hg is the better, and
+    # the one polished first; its polish (+1,000) puts it first, so no other vMF rival is polished
+    table = {"hg": (-1000.0, 5.0), "vmf+vmf": (-1050.0, 600.0), "vmf+hg": (-1100.0, 10.0), "vmf": (-9000.0, 5.0)}
     gains = {"hg": 400.0, "vmf+hg": 1000.0}
     polished = []
 
@@ -451,9 +451,40 @@ def test_the_rival_polished_is_the_other_kinds_best_by_its_bics_upper_bound(monk
                         start=None: _fake_result(fam.name, *table[fam.name]))
     monkeypatch.setattr(selection, "polish_fit", polish_fit)
     monkeypatch.setattr(selection, "refine_verification", lambda measurement, fam, result, factor=4: result)
-    report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), ["hg", "vmf+iso", "vmf+hg"])
+    report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), ["hg", "vmf+vmf", "vmf+hg"])
     assert polished == ["hg", "vmf+hg"]
     assert report.best["family"] == "vmf+hg"
+
+
+def test_the_other_kinds_most_general_family_is_its_rival_and_the_race_gains_owe_it_a_polish(monkeypatch):
+    # session 16 on wax_mix (truth 0.9*vmf:25+0.1*hg:-0.3), log L at 7.68M photons: the race left
+    # hg+hg first (-28,598 +- 243), vmf+iso at -32,772 +- 552 and vmf+hg at -35,852 +- 323, its local
+    # stage 24,000 above its global optimum; hg+hg's polish was not kept (no gain), so no rival was
+    # owed one, and the winner was 0.061 off in D_C. Polished, vmf+iso reaches -31,579 and vmf+hg
+    # -26,928 +- 203 (D_C 0.029 off): the local stages' gains owe the other kind a polish, and its
+    # most general family (vmf+hg holds vmf+iso at g_b = 0) is the one polished, not the smaller
+    # one its local stage's luck put ahead. vmf's global optimum (-116,003) trails beyond any gain
+    # (the race skips it)
+    table = {"hg+hg": (-52_000.0, -28_598.0, 243.0, -28_598.0), "vmf+iso": (-48_000.0, -32_772.0, 552.0, -31_579.0),
+             "vmf+hg": (-60_000.0, -35_852.0, 323.0, -26_928.0), "vmf": (-116_003.0, None, 2702.0, None)}
+    polished = []
+
+    def polish_fit(measurement, fam, result, settings=None, progress=None):
+        polished.append(fam.name)
+        return replace(result, log_likelihood=table[fam.name][3])
+
+    monkeypatch.setattr(selection, "global_fit", lambda measurement, fam, settings=None, progress=None, start=None:
+                        _fake_result(fam.name, table[fam.name][0], table[fam.name][2]))
+    monkeypatch.setattr(selection, "continue_fit", lambda measurement, fam, result, settings=None,
+                        progress=None, polish=True: replace(result, log_likelihood=table[fam.name][1]))
+    monkeypatch.setattr(selection, "polish_fit", polish_fit)
+    monkeypatch.setattr(selection, "refine_verification", lambda measurement, fam, result, factor=4: result)
+    report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), list(table))
+    by_name = {e["family"]: e for e in report.families}
+    assert by_name["vmf"]["status"]["local"]["skipped"]
+    assert by_name["vmf+hg"]["status"]["local"]["gain"] == pytest.approx(24_148.0)
+    assert polished == ["hg+hg", "vmf+hg"]
+    assert report.best["family"] == "vmf+hg" and report.indistinguishable == []
 
 
 @pytest.mark.parametrize("name, expected", [("wax_vmf", "apple"), ("wax_mix", "teardrop"), ("soap_hg", "teardrop")])
@@ -475,7 +506,7 @@ def test_the_winner_predicts_the_shape_class_of_its_own_renders_glow(name, expec
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not FULL, reason="all eight families on wax_mix take ~10 minutes: SLABFIT_SLOW=full")
+@pytest.mark.skipif(not FULL, reason="all eight families on wax_mix take ~13 minutes: SLABFIT_SLOW=full")
 def test_all_families_on_the_two_lobe_wax_sample_agree_with_its_contours_on_resolved_numbers():
     # wax_mix: truth 0.9*vmf:25+0.1*hg:-0.3, a teardrop glow (the backward share fills the trough).
     # Before session 15 the 480k-photon verifications of the HG-forward fits (errors 5,000-10,000
@@ -483,10 +514,10 @@ def test_all_families_on_the_two_lobe_wax_sample_agree_with_its_contours_on_reso
     # (hg+iso, D_C 0.103 off; with two refinement rounds alone hg+hg, 0.130 off). With quiet
     # verifications (fitting.optimise.verify_quietly), the polish guard and the render's shape
     # class, measured in session 15: hg+hg (0.929 hg:0.919 + 0.071 hg:-0.41) at -28,597 +- 243, every
-    # other family >= 8,300 behind in BIC; C-bar 0.009 and D_C 0.061 off (562 s). The issue's 0.05
-    # in D_C is not met by the all-families winner on this sample (its own family is:
-    # test_fit_polish), hence the bound of 0.08 here: it checks the winner's appearance is that of
-    # a converged fit of the glow, not a noisy pick (0.103, 0.130)
+    # other family >= 8,300 behind in BIC; C-bar 0.009 and D_C 0.061 off (562 s): the truth's family
+    # vmf+hg, left at its local optimum, was never polished. Since session 16 the race's local gains
+    # owe the other kind's most general family a polish: vmf+hg (0.911 vmf:20.1 + 0.089 hg:-0.45)
+    # wins at -26,288 +- 297, 4,618 ahead in BIC; C-bar 0.008 and D_C 0.039 off (796 s)
     import json
 
     from acquisition.contour_report import measure_contours
@@ -498,7 +529,7 @@ def test_all_families_on_the_two_lobe_wax_sample_agree_with_its_contours_on_reso
     report = fit_families(measurement, settings=FitSettings(), shape_class=contours)
     assert contours == "teardrop" and report.shape_agrees is True
     assert abs(report.best["mean_cosine"] - truth.mean_cosine) <= 0.02
-    assert abs(report.best["D_C"] - truth.D_C) <= 0.08
+    assert abs(report.best["D_C"] - truth.D_C) <= 0.05
     winner_kind = next(e for e in report.families if e["family"] == report.best["family"])["has_vmf_forward_lobe"]
     assert all(e["has_vmf_forward_lobe"] == winner_kind for e in report.families
                if e["family"] in report.indistinguishable)
