@@ -88,13 +88,17 @@ from fitting.optimise import (POLISH_TARGET_SHARE, VERIFY_MAX_PHOTONS_FACTOR, VE
                               VERIFY_SEED_OFFSET, FitResult, FitSettings, ForwardModel, continue_fit, fit_family,
                               global_fit, nested_start, polish_fit, refine_verification)
 
-__all__ = ["FitReport", "fit_families", "predicted_shape", "DISTINGUISHABLE_BIC", "REFINE_ROUNDS", "RACE_MIN_REFINED",
-           "RACE_GAIN_FACTOR", "COLLAPSED_SHARE", "POLISH_RIVALS_PER_KIND"]
+__all__ = ["FitReport", "fit_families", "predicted_shape", "DISTINGUISHABLE_BIC", "REFINE_ROUNDS", "REFINE_WORTH_SHARE",
+           "RACE_MIN_REFINED", "RACE_GAIN_FACTOR", "COLLAPSED_SHARE", "POLISH_RIVALS_PER_KIND"]
 
 #: BIC difference above which the data tell two families apart.
 DISTINGUISHABLE_BIC = 10.0
 #: Rounds of 4x re-verification of the families too close to call (module docstring).
 REFINE_ROUNDS = 2
+#: A close call's member is refined with the other when it removes at least this share of the
+#: difference's variance per photon that the other does (:func:`_to_refine`): below it, refining
+#: it costs over twice the photons per unit of variance removed.
+REFINE_WORTH_SHARE = 0.5
 #: The race of the local stages (module docstring, :func:`_race`): families refined before any is
 #: skipped, and the multiple of the largest local gain seen that a global optimum may trail by.
 RACE_MIN_REFINED = 3
@@ -223,9 +227,7 @@ def fit_families(measurement: Measurement, names: list[str] | None = None, fit_m
         close = _undecided(entries, families)
         if not close:
             break
-        for name in dict.fromkeys([entries[0]["family"], _chosen(entries, families)["family"], *close]):
-            if results[name].status.get("verification_photons", 0) >= refine_cap:
-                continue  # at the verification's cap already (fitting.optimise.VERIFY_MAX_PHOTONS_FACTOR)
+        for name in _to_refine(entries, families, close, results, refine_cap):
             if progress is not None:
                 progress({"family": name, "stage": "verification", "nfev": results[name].nfev,
                           "best_log_likelihood": results[name].log_likelihood})
@@ -438,6 +440,37 @@ def _undecided(entries: list[dict], families: dict) -> list[str]:
             continue
         undecided.append(e["family"])
     return undecided
+
+
+def _to_refine(entries: list[dict], families: dict, close: list[str], results: dict, cap: int) -> list[str]:
+    """The families to verify again with 4x the photons: of each close call, the member(s) worth it.
+
+    Each close call is a pair, the winner (:func:`_chosen`) and a close family or the BIC leader. A
+    render's variance falls as 1 / photons, so re-verifying a member with 4x its verification
+    photons N removes 3/4 of its variance se^2 for 4 N photons: per photon, in proportion to
+    se^2 / N. The member that removes the most of the difference's variance (the two members'
+    sum) per photon is refined, and the other with it unless it removes less than
+    ``REFINE_WORTH_SHARE`` of that. Members at the verification's cap
+    (``fitting.optimise.VERIFY_MAX_PHOTONS_FACTOR``) are not refined. Measured on the 256 x 256
+    soap benchmark truth (``hg:0.5``), both members of the one close call refined twice: ``hg``
+    (se 37 at 7.68M photons) and its rival ``vmf+vmf`` (85), 75 s of a 203 s run, the ``hg``'s
+    1.92M and 7.68M renders (35 s) removing a fifth of the difference's variance that the rival's did
+    (its errors scaled as 1 / sqrt(photons)).
+    """
+    winner = _chosen(entries, families)["family"]
+    by_name = {e["family"]: e for e in entries}
+    chosen = []
+    for other in dict.fromkeys([entries[0]["family"], *close]):
+        if other == winner:
+            continue
+        worth = {}
+        for name in (winner, other):
+            photons = results[name].status.get("verification_photons", 0)
+            if 0 < photons < cap:
+                worth[name] = by_name[name]["log_likelihood_stderr"] ** 2 / photons
+        best = max(worth.values(), default=0.0)
+        chosen += [name for name, w in worth.items() if w >= REFINE_WORTH_SHARE * best]
+    return list(dict.fromkeys(chosen))
 
 
 def _indistinguishable(entries: list[dict], winner: dict) -> list[dict]:

@@ -382,6 +382,37 @@ def test_a_larger_family_of_the_winners_kind_trailing_within_the_noise_is_not_re
         assert "hg+iso" in report.indistinguishable
 
 
+@pytest.mark.parametrize("hg_photons, expected", [(480_000, ["vmf+vmf", "hg"]), (7_680_000, ["vmf+vmf", "vmf+vmf"])])
+def test_a_close_call_refines_the_member_that_shrinks_the_differences_variance_most_per_photon(
+        monkeypatch, hg_photons, expected):
+    # the soap benchmark truth's close call in miniature: hg (se 150) and vmf+vmf (se 340), both
+    # verified at 480k photons, 400 apart in log L: dBIC ~818 against 10 + 2 x 743. A 4x render of
+    # vmf+vmf removes 340^2 / 480k of variance per photon, of hg 150^2 / 480k, under half that: only
+    # vmf+vmf is refined (se 170 at 1.92M); next round hg removes the most (vmf+vmf's 170^2 / 1.92M
+    # is a third of it), and at se 75 and 170 the two are told apart (threshold 754). With hg at the
+    # verification's cap (256 x 30,000 photons) only vmf+vmf is refined, in both rounds (se 85)
+    table = {"hg": (-1000.0, 150.0, hg_photons), "vmf+vmf": (-1400.0, 340.0, 480_000)}
+    refined = []
+
+    def fit_family(measurement, fam, settings=None, progress=None, polish=True, start=None):
+        value, stderr, photons = table[fam.name]
+        result = _fake_result(fam.name, value, stderr)
+        return replace(result, status={**result.status, "verification_photons": photons})
+
+    def refine_verification(measurement, fam, result, factor=4):
+        refined.append(fam.name)
+        return replace(result, log_likelihood_stderr=result.log_likelihood_stderr / 2, status={
+            **result.status, "verification_photons": factor * result.status["verification_photons"]})
+
+    monkeypatch.setattr(selection, "fit_family", fit_family)
+    monkeypatch.setattr(selection, "polish_fit", lambda measurement, fam, result, settings=None, progress=None: result)
+    monkeypatch.setattr(selection, "refine_verification", refine_verification)
+    report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), list(table))
+    assert refined == expected
+    assert report.best["family"] == "hg"
+    assert report.indistinguishable == []  # told apart: 2 x hypot(75, 170) or 2 x hypot(150, 85), under 409
+
+
 def test_the_global_search_renders_its_start_first(monkeypatch):
     # CRS2's first population point is the start (NLopt's crs.c); a two-component family's is its
     # nested lobe's optimum (w = 1, up to the unit box's 1e-6 clip), so its global optimum is no worse
