@@ -325,9 +325,13 @@ def _polish_contenders(measurement, families, results, entries, settings, n_pixe
     gains) plus twice the difference's Monte Carlo error, it is polished too. The gains are the
     polishes' and the race's local stages' (``status["local"]["gain"]``, :func:`_race`): a winner
     whose polish is not kept gained nothing (``fitting.optimise._kept_polish``), yet a rival's local
-    stage may have stopped far short of its family's best. Measured on the 256 x 256 soap benchmark
-    truth (``hg:0.5``): the winner's polish alone handed the win to ``hg+iso`` (0.94 hg:0.528 + 0.06
-    iso) over an unpolished ``hg`` whose local optimum was 1,400 in log L below the truth's.
+    stage may have stopped far short of its family's best. Measured on the ``wax_hg`` sample (truth
+    ``hg:0.9``): the race put ``vmf+vmf`` first and left ``hg`` at ``hg:0.865``, 77,800 behind in BIC;
+    owed a polish by ``vmf+vmf``'s polish gain alone (398 in log L), ``hg`` was not polished and
+    ``vmf+vmf`` won (the wrong kind, D_C 0.192 off); owed one by the local gains, ``hg`` gained 42,300
+    and won (``hg:0.8999``, D_C 0.0014 off). On the 256 x 256 soap benchmark truth (``hg:0.5``)
+    the winner's polish alone handed the win to ``hg+iso`` (0.94 hg:0.528 + 0.06 iso) over an
+    unpolished ``hg`` whose local optimum was 1,400 in log L below the truth's.
 
     Only a rival whose forward lobe is of the other kind than the winner's (HG or vMF: the
     shape-class question: teardrop or apple, Sec. 3.2 and Fig. 3) is polished: the kind's most

@@ -564,3 +564,29 @@ def test_all_families_on_the_two_lobe_wax_sample_agree_with_its_contours_on_reso
     winner_kind = next(e for e in report.families if e["family"] == report.best["family"])["has_vmf_forward_lobe"]
     assert all(e["has_vmf_forward_lobe"] == winner_kind for e in report.families
                if e["family"] in report.indistinguishable)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not FULL, reason="all eight families on a wax sample take 6-10 minutes: SLABFIT_SLOW=full")
+@pytest.mark.parametrize("name, contours", [("wax_hg", "teardrop"), ("wax_vmf", "apple")])
+def test_all_families_on_a_single_lobe_wax_sample_choose_the_truths_kind_and_appearance(name, contours):
+    # measured in session 16 (728af67+): wax_hg (truth hg:0.9) chose hg:0.8999 (D_C 0.0014 off, 579 s):
+    # the race put vmf+vmf first and left hg at a local optimum (hg:0.865, 42,000 in log L below its
+    # polished fit); the race's local gains owed hg a polish. The session-15 code (d8218ae), whose
+    # rivals were owed polishes by the winner's polish gain alone (vmf+vmf's: 398), chose vmf+vmf
+    # (0.955 vmf:15.4 + 0.045 vmf:-0.19: the wrong kind, D_C 0.192 off). wax_vmf (truth vmf:10, an
+    # apple) chose vmf:10.01 (D_C 0.0013 off, 337 s), hg 2e7 behind in BIC
+    import json
+
+    from acquisition.contour_report import measure_contours
+    from renderer.phase import parse_phase
+
+    measurement = load_measurement(SAMPLES / f"{name}.dng")
+    truth = parse_phase(json.loads((SAMPLES / f"{name}.truth.json").read_text())["phase"])
+    assert measure_contours(measurement).shape.shape_class == contours
+    report = fit_families(measurement, settings=FitSettings(), shape_class=contours)
+    winner = next(e for e in report.families if e["family"] == report.best["family"])
+    assert winner["has_vmf_forward_lobe"] == (name == "wax_vmf")
+    assert report.shape_agrees is True
+    assert abs(report.best["mean_cosine"] - truth.mean_cosine) <= 0.02
+    assert abs(report.best["D_C"] - truth.D_C) <= 0.05
