@@ -28,8 +28,9 @@ verification's photons go where the ranking needs them: a clear winner costs
 one 16x render per family (and one more where its error is over the target of
 ``fitting.optimise.verify_quietly``: sharp glows). (Refined before the polish, the pre-polish ranking's
 close families were refined for nothing: the polish's gain, 2,000-5,000 in
-log L on the soap benchmark truth, separated them anyway; 11 s of 79.) Two rounds (from the 16x
-verification to 64x, then 256x ``FitSettings.photons``) because a sharp HG lobe's renders are far noisier than a vMF
+log L on the soap benchmark truth, separated them anyway; 11 s of 79.) Up to 256x
+``FitSettings.photons`` (the 16x verification to 64x, then 256x: two refinements of each member of a
+close call, one member per round where the other is worth less, :func:`_to_refine`) because a sharp HG lobe's renders are far noisier than a vMF
 lobe's of the same mean cosine (the next-event deposits go as the phase function's peak, and
 HG's at g 0.95 is 15x vMF's at kappa 25). Measured on the ``wax_mix`` sample (truth
 ``0.9*vmf:25+0.1*hg:-0.3``), jackknife errors of log L over three seeds at 0.48M / 1.92M /
@@ -93,8 +94,11 @@ __all__ = ["FitReport", "fit_families", "predicted_shape", "DISTINGUISHABLE_BIC"
 
 #: BIC difference above which the data tell two families apart.
 DISTINGUISHABLE_BIC = 10.0
-#: Rounds of 4x re-verification of the families too close to call (module docstring).
-REFINE_ROUNDS = 2
+#: Rounds of 4x re-verification of the families too close to call (module docstring): enough for
+#: both members of a close call to reach the verification's cap (16x to 256x the photons) one at a
+#: time (:func:`_to_refine`). With 2, the soap benchmark truth's close call ``hg`` / ``vmf+vmf`` was
+#: left indistinguishable where refining both twice had told them apart.
+REFINE_ROUNDS = 4
 #: A close call's member is refined with the other when it removes at least this share of the
 #: difference's variance per photon that the other does (:func:`_to_refine`): below it, refining
 #: it costs over twice the photons per unit of variance removed.
