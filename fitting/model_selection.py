@@ -309,10 +309,10 @@ def _nested_floor(results: dict, families: dict) -> dict:
         at = results[lobe]
         fam = families[name]
         values = _nested_start(families, results, name)
+        own_log_likelihood = own.log_likelihood if math.isfinite(own.log_likelihood) else None  # JSON: no inf
         status = {**own.status, **{k: at.status[k] for k in ("verification_photons", "verification_seed",
                                                                "entry_shift") if k in at.status},
-                  "nested_floor": {"lobe": lobe, "own_log_likelihood": own.log_likelihood,
-                                   "own_phase": own.phase}}
+                  "nested_floor": {"lobe": lobe, "own_log_likelihood": own_log_likelihood, "own_phase": own.phase}}
         out[name] = replace(at, family=name, parameters={n: float(v) for n, v in zip(fam.names, values)},
                             phase=fam.phase(values).to_spec(), nfev=own.nfev, seconds=own.seconds,
                             success=own.success, status=status)
@@ -364,8 +364,9 @@ def _polish_contenders(measurement, families, results, entries, settings, n_pixe
     is always polished, of a polished kind or not (a refined ranking may put an unpolished one first).
     """
     polished = {name for name, r in results.items() if "polish_gain" in r.status}
-    gain = max([results[name].status["polish_gain"] for name in polished]
-               + [r.status.get("local", {}).get("gain", 0.0) for r in results.values()], default=0.0)
+    gains = ([results[name].status["polish_gain"] for name in polished]
+             + [r.status.get("local", {}).get("gain", 0.0) for r in results.values()])
+    gain = max([g for g in gains if math.isfinite(g)], default=0.0)
     for _ in range(len(entries)):
         winner = _chosen(entries, families)
         kind = families[winner["family"]].has_vmf_forward_lobe
@@ -382,7 +383,7 @@ def _polish_contenders(measurement, families, results, entries, settings, n_pixe
             contenders, key=lambda e: (-families[e["family"]].dimension, _bic_upper_bound(e)))
         if rival is not winner and (gain <= 0.0 or rival["bic"] - winner["bic"] > (
                 RACE_GAIN_FACTOR * 2.0 * gain + 2.0 * rival["delta_bic_stderr"])):
-            break  # no polish gain: nothing unfair to make up for (a close call is refined instead)
+            break  # no gain: nothing unfair to make up for (a close call is refined instead)
         name = rival["family"]
         before = results[name].log_likelihood
 
@@ -391,9 +392,11 @@ def _polish_contenders(measurement, families, results, entries, settings, n_pixe
                 progress({"family": name, **info})
 
         fit = polish_fit(measurement, families[name], results[name], settings, progress=polish_progress)
-        results[name] = replace(fit, status={**fit.status, "polish_gain": fit.log_likelihood - before})
+        gained = fit.log_likelihood - before
+        gained = gained if math.isfinite(gained) else 0.0  # a start or end with no likelihood (-inf)
+        results[name] = replace(fit, status={**fit.status, "polish_gain": gained})
         polished.add(name)
-        gain = max(gain, fit.log_likelihood - before)
+        gain = max(gain, gained)
         entries = _ranked(results, families, n_pixels)
     return entries
 
@@ -547,9 +550,13 @@ def _race(measurement, families: dict, starts: dict, settings, stage_progress) -
                 continue
         refined = continue_fit(measurement, families[name], start, settings, progress=stage_progress(name),
                                polish=False)
-        gains.append(refined.log_likelihood - start.log_likelihood)
-        local = {**refined.status.get("local", {}), "gain": gains[-1]}
-        results[name] = replace(refined, status={**refined.status, "local": local})
+        gain = refined.log_likelihood - start.log_likelihood
+        if not math.isfinite(gain):  # a verification with no likelihood (-inf): no gain to allow for
+            results[name] = refined
+            continue
+        gains.append(gain)
+        results[name] = replace(refined, status={**refined.status, "local": {**refined.status.get("local", {}),
+                                                                             "gain": gain}})
     return {name: results[name] for name in starts}
 
 

@@ -518,6 +518,30 @@ def test_the_other_kinds_most_general_family_is_its_rival_and_the_race_gains_owe
     assert report.best["family"] == "vmf+hg" and report.indistinguishable == []
 
 
+def test_a_stage_with_no_likelihood_owes_no_gain_and_no_inf_reaches_the_report(monkeypatch):
+    # vmf+iso's local stage ends with no likelihood (-inf: every render of its verification
+    # failed): the difference to its global optimum is no gain to allow for (an infinite one would
+    # owe every rival a polish), and it is reported at its lobe vmf's optimum with its own
+    # log-likelihood None, not -inf: the report's JSON holds no NaN or inf
+    table = {"hg": (-1_500.0, -1_000.0), "vmf": (-2_500.0, -2_000.0), "vmf+iso": (-1_700.0, -math.inf),
+             "hg+iso": (-1_600.0, -1_100.0)}
+    monkeypatch.setattr(selection, "global_fit", lambda measurement, fam, settings=None, progress=None, start=None:
+                        _fake_result(fam.name, table[fam.name][0], 5.0))
+    monkeypatch.setattr(selection, "continue_fit", lambda measurement, fam, result, settings=None,
+                        progress=None, polish=True: replace(result, log_likelihood=table[fam.name][1]))
+    monkeypatch.setattr(selection, "polish_fit", lambda measurement, fam, result, settings=None, progress=None: result)
+    monkeypatch.setattr(selection, "refine_verification", lambda measurement, fam, result, factor=4: result)
+    report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), list(table))
+    by_name = {e["family"]: e for e in report.families}
+    assert "skipped" not in by_name["vmf+iso"]["status"].get("local", {})  # its local stage ran
+    assert "gain" not in by_name["vmf+iso"]["status"].get("local", {})
+    assert by_name["hg"]["status"]["local"]["gain"] == pytest.approx(500.0)
+    assert by_name["vmf+iso"]["status"]["nested_floor"]["own_log_likelihood"] is None
+    assert by_name["vmf+iso"]["log_likelihood"] == -2_000.0
+    text = report.to_json()
+    assert "Infinity" not in text and "NaN" not in text, [part for part in text.split(",") if "Infinity" in part]
+
+
 @pytest.mark.parametrize("name, expected", [("wax_vmf", "apple"), ("wax_mix", "teardrop"), ("soap_hg", "teardrop")])
 def test_the_winner_predicts_the_shape_class_of_its_own_renders_glow(name, expected):
     # at each sample's truth: wax vmf:10 wraps light round the entry point (an apple, Fig. 3); in
