@@ -364,9 +364,9 @@ def _polish_contenders(measurement, families, results, entries, settings, n_pixe
     is always polished, of a polished kind or not (a refined ranking may put an unpolished one first).
     """
     polished = {name for name, r in results.items() if "polish_gain" in r.status}
-    gains = ([results[name].status["polish_gain"] for name in polished]
-             + [r.status.get("local", {}).get("gain", 0.0) for r in results.values()])
-    gain = max([g for g in gains if math.isfinite(g)], default=0.0)
+    # both are finite: _race records no non-finite local gain, and polish gains are made finite below
+    gain = max([results[name].status["polish_gain"] for name in polished]
+               + [r.status.get("local", {}).get("gain", 0.0) for r in results.values()], default=0.0)
     for _ in range(len(entries)):
         winner = _chosen(entries, families)
         kind = families[winner["family"]].has_vmf_forward_lobe

@@ -893,7 +893,7 @@ def refine_verification(measurement: Measurement, family: Family, result: FitRes
     (``fitting.model_selection`` calls it for families too close to call).
     """
     photons = int(result.status.get("verification_photons", VERIFY_PHOTONS_FACTOR * FitSettings.photons))
-    seed = int(result.status.get("verification_seed", 1000)) + 1
+    seed = int(result.status.get("verification_seed", VERIFY_SEED_OFFSET)) + 1
     return verify_fit(ForwardModel(measurement, family), result, factor * photons, seed)
 
 
