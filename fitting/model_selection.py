@@ -30,7 +30,7 @@ one 16x render per family (and one more where its error is over the target of
 close families were refined for nothing: the polish's gain, 2,000-5,000 in
 log L on the soap benchmark truth, separated them anyway; 11 s of 79.) Up to 256x
 ``FitSettings.photons`` (the 16x verification to 64x, then 256x: two refinements of each member of a
-close call, one member per round where the other is worth less, :func:`_to_refine`) because a sharp HG lobe's renders are far noisier than a vMF
+close call, only those whose halved errors would decide it where some would, :func:`_to_refine`) because a sharp HG lobe's renders are far noisier than a vMF
 lobe's of the same mean cosine (the next-event deposits go as the phase function's peak, and
 HG's at g 0.95 is 15x vMF's at kappa 25). Measured on the ``wax_mix`` sample (truth
 ``0.9*vmf:25+0.1*hg:-0.3``), jackknife errors of log L over three seeds at 0.48M / 1.92M /
@@ -456,29 +456,46 @@ def _undecided(entries: list[dict], families: dict) -> list[str]:
 def _to_refine(entries: list[dict], families: dict, close: list[str], results: dict, cap: int) -> list[str]:
     """The families to verify again with 4x the photons: of each close call, the member(s) worth it.
 
-    Each close call is a pair, the winner (:func:`_chosen`) and a close family or the BIC leader. A
-    render's variance falls as 1 / photons, so re-verifying a member with 4x its verification
-    photons N removes 3/4 of its variance se^2 for 4 N photons: per photon, in proportion to
-    se^2 / N. The member that removes the most of the difference's variance (the two members'
-    sum) per photon is refined, and the other with it unless it removes less than
-    ``REFINE_WORTH_SHARE`` of that. Members at the verification's cap
-    (``fitting.optimise.VERIFY_MAX_PHOTONS_FACTOR``) are not refined. Measured on the 256 x 256
-    soap benchmark truth (``hg:0.5``), both members of the one close call refined twice: ``hg``
-    (se 37 at 7.68M photons) and its rival ``vmf+vmf`` (85), 75 s of a 203 s run, the ``hg``'s
-    1.92M and 7.68M renders (35 s) removing a fifth of the difference's variance that the rival's did
-    (its errors scaled as 1 / sqrt(photons)).
+    Each close call is a pair, the winner (:func:`_chosen`) and a close family or the BIC leader,
+    each stood for by the family whose render scores it (:func:`_scored_by`: a family reported at
+    its nested lobe's optimum is scored by the lobe's verification, and re-verifying its own,
+    lower fit cannot change the call); a pair scored by one render is no call of noise. A
+    render's variance falls at least as 1 / photons (faster where the render's noise dominates
+    the residuals), so a 4x verification of a member halves its error ``se`` at least. The pair
+    is told apart when its BIC difference exceeds ``DISTINGUISHABLE_BIC`` + 2 x 2 x the two
+    errors in quadrature (:func:`_too_close`); of the members below the verification's cap
+    (``fitting.optimise.VERIFY_MAX_PHOTONS_FACTOR``), the refinement with the fewest photons
+    (4x each refined member's) whose halved errors would tell the pair apart at its present
+    difference is chosen. When none would (a difference within the noise of any), the member
+    that removes the most of the difference's variance per photon (se^2 / N: 3/4 of its se^2 for
+    4 N photons) is refined, and the other with it unless it removes less than
+    ``REFINE_WORTH_SHARE`` of that.
+
+    Measured on the 256 x 256 soap benchmark truth (``hg:0.5``, one run's race state replayed
+    ): with every close member refined by its own render and both members of a call refined
+    together, the close call ``hg`` / ``vmf+vmf`` took 25M photons of refinement (73 s): after
+    ``vmf+vmf`` led at 1.92M photons, ``hg``'s three floored families were re-verified at 1.92M
+    beside ``hg`` itself (15 s for nothing), and both members went to 7.68M, where the rival's
+    render alone (se 177 to 69) told them apart (``hg``'s se 143 to 37: 20 s that changed nothing).
     """
-    winner = _chosen(entries, families)["family"]
+    winner = _scored_by(_chosen(entries, families))
     by_name = {e["family"]: e for e in entries}
     chosen = []
-    for other in dict.fromkeys([entries[0]["family"], *close]):
+    pairs = dict.fromkeys(_scored_by(by_name[name]) for name in [entries[0]["family"], *close])
+    for other in pairs:
         if other == winner:
             continue
-        worth = {}
-        for name in (winner, other):
-            photons = results[name].status.get("verification_photons", 0)
-            if 0 < photons < cap:
-                worth[name] = by_name[name]["log_likelihood_stderr"] ** 2 / photons
+        se = {name: by_name[name]["log_likelihood_stderr"] for name in (winner, other)}
+        photons = {name: results[name].status.get("verification_photons", 0) for name in (winner, other)}
+        eligible = [name for name in (winner, other) if 0 < photons[name] < cap]
+        gap = abs(by_name[other]["bic"] - by_name[winner]["bic"]) - DISTINGUISHABLE_BIC
+        options = [[name] for name in eligible] + ([eligible] if len(eligible) == 2 else [])
+        resolving = [option for option in options
+                     if 4.0 * math.hypot(*(se[n] / (2.0 if n in option else 1.0) for n in (winner, other))) < gap]
+        if resolving:
+            chosen += min(resolving, key=lambda option: sum(photons[n] for n in option))
+            continue
+        worth = {name: se[name] ** 2 / photons[name] for name in eligible}
         best = max(worth.values(), default=0.0)
         chosen += [name for name, w in worth.items() if w >= REFINE_WORTH_SHARE * best]
     return list(dict.fromkeys(chosen))

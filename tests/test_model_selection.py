@@ -382,16 +382,9 @@ def test_a_larger_family_of_the_winners_kind_trailing_within_the_noise_is_not_re
         assert "hg+iso" in report.indistinguishable
 
 
-@pytest.mark.parametrize("hg_photons, expected", [(480_000, ["vmf+vmf", "hg"]), (7_680_000, ["vmf+vmf", "vmf+vmf"])])
-def test_a_close_call_refines_the_member_that_shrinks_the_differences_variance_most_per_photon(
-        monkeypatch, hg_photons, expected):
-    # the soap benchmark truth's close call in miniature: hg (se 150) and vmf+vmf (se 340), both
-    # verified at 480k photons, 400 apart in log L: dBIC ~818 against 10 + 2 x 743. A 4x render of
-    # vmf+vmf removes 340^2 / 480k of variance per photon, of hg 150^2 / 480k, under half that: only
-    # vmf+vmf is refined (se 170 at 1.92M); next round hg removes the most (vmf+vmf's 170^2 / 1.92M
-    # is a third of it), and at se 75 and 170 the two are told apart (threshold 754). With hg at the
-    # verification's cap (256 x 30,000 photons) only vmf+vmf is refined, in both rounds (se 85)
-    table = {"hg": (-1000.0, 150.0, hg_photons), "vmf+vmf": (-1400.0, 340.0, 480_000)}
+def _refinement_run(monkeypatch, table) -> tuple[list[str], FitReport]:
+    """fit_families over ``table`` (name: (log L, se, verification photons)) with stand-in fits; a
+    refinement halves the error and quadruples the photons, the log-likelihood unchanged."""
     refined = []
 
     def fit_family(measurement, fam, settings=None, progress=None, polish=True, start=None):
@@ -407,10 +400,47 @@ def test_a_close_call_refines_the_member_that_shrinks_the_differences_variance_m
     monkeypatch.setattr(selection, "fit_family", fit_family)
     monkeypatch.setattr(selection, "polish_fit", lambda measurement, fam, result, settings=None, progress=None: result)
     monkeypatch.setattr(selection, "refine_verification", refine_verification)
-    report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), list(table))
+    return refined, fit_families(load_measurement(SAMPLES / "soap_hg.dng"), list(table))
+
+
+@pytest.mark.parametrize("hg, expected", [
+    # hg se 130, vmf+vmf se 180, both at 480k photons, 350 apart in log L (on the soap_hg sample's 9,189
+    # pixels dBIC 718, 708 over the 10, against 4 x hypot(130, 180) = 888): vmf+vmf's 4x render alone would
+    # tell them apart (4 x hypot(130, 90) = 632), hg's alone would not (766)
+    ((130.0, 480_000), ["vmf+vmf"]),
+    # hg se 160: neither alone would (4 x hypot(160, 90) = 734, 4 x hypot(80, 180) = 788), both would (482):
+    # both in one round
+    ((160.0, 480_000), ["hg", "vmf+vmf"]),
+    # hg at the verification's cap (256 x 30,000 photons), se 160: vmf+vmf alone, twice (at se 90 the
+    # difference is still within the noise; at 45, 4 x hypot(160, 45) = 665 tells them apart)
+    ((160.0, 7_680_000), ["vmf+vmf", "vmf+vmf"]),
+])
+def test_a_close_call_refines_the_fewest_photons_that_would_tell_its_members_apart(monkeypatch, hg, expected):
+    refined, report = _refinement_run(monkeypatch, {"hg": (-1000.0, *hg), "vmf+vmf": (-1350.0, 180.0, 480_000)})
     assert refined == expected
     assert report.best["family"] == "hg"
-    assert report.indistinguishable == []  # told apart: 2 x hypot(75, 170) or 2 x hypot(150, 85), under 409
+    assert report.indistinguishable == []
+
+
+def test_a_close_call_with_no_refinement_that_would_decide_it_refines_by_variance_per_photon(monkeypatch):
+    # hg (se 150) and vmf+vmf (se 340) at 480k, 300 apart (608 over the 10 in BIC): no 4x refinement tells
+    # them apart (vmf+vmf's 907, hg's 1,393, both 743); vmf+vmf's removes the most variance per photon and
+    # hg's under half of it: vmf+vmf alone (se 170); then neither alone would (690, 743) and both would (453)
+    refined, report = _refinement_run(monkeypatch, {"hg": (-1000.0, 150.0, 480_000),
+                                                   "vmf+vmf": (-1300.0, 340.0, 480_000)})
+    assert refined == ["vmf+vmf", "hg", "vmf+vmf"]
+    assert report.indistinguishable == []
+
+
+def test_a_family_at_its_nested_lobes_optimum_is_refined_through_its_lobes_render(monkeypatch):
+    # vmf+vmf leads hg within the noise; hg+iso's own fit (-5000) is below hg's, so it is reported at hg's
+    # optimum, scored by hg's render: refining the close call re-verifies hg, never hg+iso's own fit
+    refined, report = _refinement_run(monkeypatch, {"hg": (-1000.0, 300.0, 480_000),
+                                                   "hg+iso": (-5000.0, 300.0, 480_000),
+                                                   "vmf+vmf": (-900.0, 100.0, 480_000)})
+    assert "hg" in refined and "hg+iso" not in refined
+    assert report.best["family"] == "vmf+vmf"
+    assert {"hg", "hg+iso"} <= set(report.indistinguishable)
 
 
 def test_the_global_search_renders_its_start_first(monkeypatch):
