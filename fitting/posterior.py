@@ -21,10 +21,14 @@ family's log-likelihood around the optimum):
    (``PROFILE_ITERATIONS`` passes), the others from random points about the
    first (``REALISATION_START_SPREAD``: a common start would shrink the
    scatter; ``REALISATION_ITERATIONS`` passes). The renders of this step
-   are most of a posterior's (for three parameters 45 + 4 x 30 of ~230);
-   measured on the coverage batch's first two-lobe wax truth (seed 104), a
-   short BOBYQA run before the first polish (23 renders) and three passes
-   for every realisation took 312 renders and 333 s, where ... ;
+   are most of a posterior's (for three parameters 45 + 4 x 30 of ~230).
+   Measured on the coverage batch's first two-lobe wax truth
+   (``benchmarks/fit_benchmark.py``, seed 104, one fit): a short BOBYQA run
+   before the first polish (23 renders) and three passes for every
+   realisation took 312 renders and 333 s, 95 % intervals C-bar [0.8282,
+   0.8413] and D_C [2.691, 2.869]; without the run and with two passes for
+   the further realisations 233 renders and 246 s, [0.8304, 0.8457] and
+   [2.760, 2.898] (the truth's 0.834 and 2.776 covered either way);
 1. **coordinates and design**: before step 0, at the fit's optimum (unit-box
    coordinates of ``fitting.optimise``) the log-likelihood's Hessian is measured by finite
    differences (``CURVATURE_STEP``; ``2 d + d (d - 1) / 2`` renders). The
