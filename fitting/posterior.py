@@ -16,19 +16,11 @@ family's log-likelihood around the optimum):
    by a coordinate-wise polish with least-squares parabolas through
    symmetric stencils (``_profile_optimum``: ``PROFILE_POINTS`` renders over
    +-``PROFILE_STEP`` in the coordinate and in C-bar, halving at a vertex,
-   widening while monotone) in the sampler's
-   coordinates (chosen first: step 1), the first from the fit's optimum
-   (``PROFILE_ITERATIONS`` passes), the others from random points about the
-   first (``REALISATION_START_SPREAD``: a common start would shrink the
-   scatter; ``REALISATION_ITERATIONS`` passes). The renders of this step
-   are most of a posterior's (for three parameters 45 + 4 x 30 of ~230).
-   Measured on the coverage batch's first two-lobe wax truth
-   (``benchmarks/fit_benchmark.py``, seed 104, one fit): a short BOBYQA run
-   before the first polish (23 renders) and three passes for every
-   realisation took 312 renders and 333 s, 95 % intervals C-bar [0.8282,
-   0.8413] and D_C [2.691, 2.869]; without the run and with two passes for
-   the further realisations 233 renders and 246 s, [0.8304, 0.8457] and
-   [2.760, 2.898] (the truth's 0.834 and 2.776 covered either way);
+   widening while monotone, ``PROFILE_ITERATIONS`` passes) in the sampler's
+   coordinates (chosen first: step 1), the first
+   after a short BOBYQA run from the fit's optimum, the others from random
+   points about the first (``REALISATION_START_SPREAD``: a common start
+   would shrink the scatter);
 1. **coordinates and design**: before step 0, at the fit's optimum (unit-box
    coordinates of ``fitting.optimise``) the log-likelihood's Hessian is measured by finite
    differences (``CURVATURE_STEP``; ``2 d + d (d - 1) / 2`` renders). The
@@ -99,6 +91,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Callable
 
 import emcee
+import nlopt
 import numpy as np
 from scipy.interpolate import RBFInterpolator
 from scipy.stats import qmc
@@ -136,15 +129,42 @@ PROFILE_STEP_MIN = 0.002
 PROFILE_STEP_MAX = 0.2
 PROFILE_ITERATIONS = 3
 PROFILE_POINTS = 5
-#: Passes of the further realisations' polish: each starts within a stencil's half-width of the
-#: first realisation's optimum (``REALISATION_START_SPREAD``), where the first started from the fit's.
-REALISATION_ITERATIONS = 2
 
 #: Photons of a posterior design render, in units of ``FitSettings.photons``.
 DESIGN_PHOTONS_FACTOR = 16
 
 #: The render whose residuals measure their correlation has this many times the design's photons.
 CORRELATION_PHOTONS_FACTOR = 4
+
+
+#: Renders of the first realisation's short BOBYQA run from the fit's optimum (plus 5 per dimension).
+REFINE_EVALUATIONS = 8
+
+
+def _refine_optimum(log_l, x0, evaluations: int, step: float, lo=1e-6, hi=1 - 1e-6) -> np.ndarray:
+    """Local BOBYQA maximisation of ``log_l`` from ``x0`` within [lo, hi] (initial ``step``)."""
+    dim = len(x0)
+    lo, hi = np.broadcast_to(lo, (dim,)).astype(float), np.broadcast_to(hi, (dim,)).astype(float)
+    best = {"f": -math.inf, "x": np.array(x0, dtype=float)}
+
+    def objective(x, grad):
+        f = log_l(np.asarray(x))
+        if f > best["f"]:
+            best["f"], best["x"] = f, np.array(x, dtype=float)
+        return -f
+
+    opt = nlopt.opt(nlopt.LN_BOBYQA, dim)
+    opt.set_lower_bounds(lo)
+    opt.set_upper_bounds(hi)
+    opt.set_min_objective(objective)
+    opt.set_maxeval(int(evaluations))
+    opt.set_xtol_rel(1e-4)
+    opt.set_initial_step(np.full(dim, step))
+    try:
+        opt.optimize(np.clip(x0, lo, hi))
+    except (nlopt.RoundoffLimited, RuntimeError):
+        pass  # the best point seen is kept
+    return best["x"]
 
 
 def _profile_steps(family: Family, x, coords: "_Coordinates | None" = None) -> np.ndarray:
@@ -508,7 +528,7 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
     def feasible(z) -> bool:
         return not np.isnan(to_unit(z)[0])
 
-    first = coords.from_unit(x0)
+    first = _refine_optimum(log_l_z, coords.from_unit(x0), REFINE_EVALUATIONS + 5 * dim, 0.02, z_lo, z_hi)
     steps = _profile_steps(family, first, coords)
     optima = [_profile_optimum(log_l_z, first, steps, PROFILE_ITERATIONS, PROFILE_POINTS, z_lo, z_hi, feasible)]
     rng = np.random.default_rng(seed)
@@ -522,7 +542,7 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
         if not feasible(start):  # off the family (past a bound of the forward lobe): mirrored
             start = np.clip(2.0 * optima[0] - start, z_lo, z_hi)
         optimum = _profile_optimum(lambda x, s=seed_k: log_l_z(x, s), start if feasible(start) else optima[0],
-                                   steps, REALISATION_ITERATIONS, PROFILE_POINTS, z_lo, z_hi, feasible)
+                                   steps, PROFILE_ITERATIONS, PROFILE_POINTS, z_lo, z_hi, feasible)
         optima.append(optimum if feasible(optimum) else optima[0])
     optima_z = np.array(optima)
     centre, mc_cov = _forward_model_error(optima_z)
