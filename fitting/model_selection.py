@@ -471,8 +471,8 @@ def _to_refine(entries: list[dict], families: dict, close: list[str], results: d
     4 N photons) is refined, and the other with it unless it removes less than
     ``REFINE_WORTH_SHARE`` of that.
 
-    Measured on the 256 x 256 soap benchmark truth (``hg:0.5``, one run's race state replayed
-    ): with every close member refined by its own render and both members of a call refined
+    Measured on the 256 x 256 soap benchmark truth (``hg:0.5``, one run's race state replayed):
+    with every close member refined by its own render and both members of a call refined
     together, the close call ``hg`` / ``vmf+vmf`` took 25M photons of refinement (73 s): after
     ``vmf+vmf`` led at 1.92M photons, ``hg``'s three floored families were re-verified at 1.92M
     beside ``hg`` itself (15 s for nothing), and both members went to 7.68M, where the rival's
@@ -488,10 +488,10 @@ def _to_refine(entries: list[dict], families: dict, close: list[str], results: d
         se = {name: by_name[name]["log_likelihood_stderr"] for name in (winner, other)}
         photons = {name: results[name].status.get("verification_photons", 0) for name in (winner, other)}
         eligible = [name for name in (winner, other) if 0 < photons[name] < cap]
-        gap = abs(by_name[other]["bic"] - by_name[winner]["bic"]) - DISTINGUISHABLE_BIC
+        difference = abs(by_name[other]["bic"] - by_name[winner]["bic"])
         options = [[name] for name in eligible] + ([eligible] if len(eligible) == 2 else [])
-        resolving = [option for option in options
-                     if 4.0 * math.hypot(*(se[n] / (2.0 if n in option else 1.0) for n in (winner, other))) < gap]
+        resolving = [option for option in options if not _within_noise(difference, _delta_bic_stderr(
+            *(se[n] / (2.0 if n in option else 1.0) for n in (winner, other))))]
         if resolving:
             chosen += min(resolving, key=lambda option: sum(photons[n] for n in option))
             continue
@@ -592,8 +592,8 @@ def _ranked(results: dict, families: dict, n_pixels: int) -> list[dict]:
         e["delta_bic"] = e["bic"] - entries[0]["bic"]
         # two entries scored by one render (a family at its nested lobe's optimum) differ by no noise
         same = _scored_by(e) == _scored_by(entries[0])
-        e["delta_bic_stderr"] = 0.0 if same else 2.0 * math.hypot(e["log_likelihood_stderr"],
-                                                                  entries[0]["log_likelihood_stderr"])
+        e["delta_bic_stderr"] = 0.0 if same else _delta_bic_stderr(e["log_likelihood_stderr"],
+                                                                   entries[0]["log_likelihood_stderr"])
     return entries
 
 
@@ -609,4 +609,14 @@ def _scored_by(entry: dict) -> str:
 
 def _too_close(entries: list[dict]) -> list[str]:
     """Families the data cannot tell from the winner: dBIC < 10 + 2 x its Monte Carlo error."""
-    return [e["family"] for e in entries[1:] if e["delta_bic"] < DISTINGUISHABLE_BIC + 2.0 * e["delta_bic_stderr"]]
+    return [e["family"] for e in entries[1:] if _within_noise(e["delta_bic"], e["delta_bic_stderr"])]
+
+
+def _delta_bic_stderr(stderr_a: float, stderr_b: float) -> float:
+    """Monte Carlo error of a BIC difference: 2 x the two log-likelihood errors in quadrature."""
+    return 2.0 * math.hypot(stderr_a, stderr_b)
+
+
+def _within_noise(delta_bic: float, delta_bic_stderr: float) -> bool:
+    """Whether a BIC difference is too small to tell two families apart: under 10 + 2 x its error."""
+    return delta_bic < DISTINGUISHABLE_BIC + 2.0 * delta_bic_stderr
