@@ -20,7 +20,17 @@ family's log-likelihood around the optimum):
    coordinates (chosen first: step 1), the first
    after a short BOBYQA run from the fit's optimum, the others from random
    points about the first (``REALISATION_START_SPREAD``: a common start
-   would shrink the scatter);
+   would shrink the scatter). The jackknife over each render's 8 batches
+   would estimate this error with no further render, and was measured
+   against the realisations' scatter: the jackknife of each realisation's
+   last stencils' vertices matched it for one lobe (a soap ``vmf:2`` coverage
+   truth: rms 0.00076 against 0.0007 in kappa's unit coordinate) but was 2x
+   low for a two-lobe mixture (the wax ``0.9*vmf:25+0.1*hg:-0.3`` truth: kappa
+   0.0093 against 0.021, g_b 0.011 against 0.018), whose scatter is the
+   polish's path along weakly determined axes rather than its last
+   stencils' noise; and the jackknife of the design surrogate's peak (no
+   realisations) missed that truth (C-bar [0.8168, 0.8268] against 0.834:
+   the surrogate's own error in three dimensions is no render noise);
 1. **coordinates and design**: before step 0, at the fit's optimum (unit-box
    coordinates of ``fitting.optimise``) the log-likelihood's Hessian is measured by finite
    differences (``CURVATURE_STEP``; ``2 d + d (d - 1) / 2`` renders). The
