@@ -149,6 +149,7 @@ def coverage(folder: Path, cases: int, photons: int = FitSettings.photons,
         seconds = time.perf_counter() - started
         t = parse_phase(spec)
         row = {"medium": medium, "truth": spec, "family": fam.name, "seconds": seconds, "converged": post.converged,
+               "renders": post.design_renders,
                "load": _load(), "photons": photons, "evaluations": evaluations,
                "forward_model_sigma": post.forward_model_sigma, "noise_inflation": post.noise_inflation,
                "residual_correlation": post.residual_correlation}
@@ -219,13 +220,15 @@ def write(results: dict) -> None:
                   f"and {cov[0].get('evaluations', 20)} evaluations per stage, the posterior's renders at 16x.", "",
                   "Inflation: the residuals' block-sum excess by which the posterior's log-likelihood was "
                   "divided (`fitting.likelihood.residual_correlation`: the largest block-sum ratio, at least 1).", "",
-                  "| truth | medium | C-bar 95 % | covered | D_C 95 % | covered | inflation | s |",
-                  "|---|---|---|---|---|---|---:|---:|"]
+                  "Renders: the posterior's (`Posterior.design_renders`), which compare across runs where seconds "
+                  "move with the shared machine's speed.", "",
+                  "| truth | medium | C-bar 95 % | covered | D_C 95 % | covered | inflation | renders | s |",
+                  "|---|---|---|---|---|---|---:|---:|---:|"]
         for r in cov:
             lines.append(f"| `{r['truth']}` | {r['medium']} | [{r['mean_cosine_interval95'][0]:.4f}, "
                          f"{r['mean_cosine_interval95'][1]:.4f}] | {r['mean_cosine_covered']} | "
                          f"[{r['D_C_interval95'][0]:.4f}, {r['D_C_interval95'][1]:.4f}] | {r['D_C_covered']} | "
-                         f"{r.get('noise_inflation', 1.0):.2f} | {r['seconds']:.0f} |")
+                         f"{r.get('noise_inflation', 1.0):.2f} | {r.get('renders', '')} | {r['seconds']:.0f} |")
     (RESULTS / "fit.md").write_text("\n".join(lines) + "\n")
     import matplotlib
 
