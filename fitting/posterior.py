@@ -140,9 +140,9 @@ PROFILE_STEP_MAX = 0.2
 PROFILE_ITERATIONS = 3
 #: 4 renders per parabola, not 5: a least-squares parabola's vertex over 4 evenly spaced points has
 #: 6 % more noise than over 5 (for independent noise: sum t^2 = 2.22 against 2.5 on [-1, 1]), at
-#: 4/5 of the renders; the step polishes most of a posterior's renders (5 x 45 of 312 for a
-#: two-lobe mixture, 5 x 15 of ~88 for one lobe), and the realisations' scatter is measured, so
-#: that noise is in the intervals.
+#: 4/5 of the renders; with 5 points the polishes were most of a posterior's renders (5 x 45 of 312
+#: for a two-lobe mixture, 5 x 15 of ~88 for one lobe), and the realisations' scatter is measured,
+#: so that noise is in the intervals (coverage at 4c94632: 10 of 10 for C-bar and for D_C).
 PROFILE_POINTS = 4
 
 #: Photons of a posterior design render, in units of ``FitSettings.photons``.
