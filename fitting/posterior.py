@@ -17,8 +17,9 @@ family's log-likelihood around the optimum):
    symmetric stencils (``_profile_optimum``: ``PROFILE_POINTS`` renders over
    +-``PROFILE_STEP`` in the coordinate and in C-bar, halving at a vertex,
    widening while monotone, ``PROFILE_ITERATIONS`` passes) in the sampler's
-   coordinates (chosen first: step 1), the first
-   after a short BOBYQA run from the fit's optimum, the others from random
+   coordinates (chosen first: step 1), the first from the fit's optimum
+   (a BOBYQA run before it, 8 + 5 d renders, stopped on the surface's steps
+   as the fit's own local stage would), the others from random
    points about the first (``REALISATION_START_SPREAD``: a common start
    would shrink the scatter). The jackknife over each render's 8 batches
    would estimate this error with no further render, and was measured
@@ -45,9 +46,13 @@ family's log-likelihood around the optimum):
    backward lobe's g_b) is an axis of the unit box. In those coordinates the
    log-likelihood is rendered at ``8 d + 4`` Latin-hypercube points of the
    box optimum +- scale; the scale per axis is set from the Hessian's
-   diagonal so the box reaches ~``BOX_LOG_L_DROP`` below the maximum (wide
-   enough to hold the 95 % region many times over; a flat axis spans its
-   range), and at least 3x the scatter of the realisations' optima, within
+   inverse (the marginal's width, not the conditional's: along correlated
+   axes the diagonal alone made the box too narrow) so that a Gaussian
+   with that curvature drops ~``BOX_LOG_L_DROP`` in log-likelihood and at
+   least ``BOX_POSTERIOR_DROP`` in log-posterior (the log-likelihood divided
+   by the residuals' inflation, below) at the box's walls (wide enough to
+   hold the 95 % region many times over; a flat axis spans its range),
+   and at least 3x the scatter of the realisations' optima, within
    [0.002, 0.5].
    Every design render uses the same photons (``DESIGN_PHOTONS_FACTOR`` x
    the fit's) and seed (common random numbers), so the sampled surface is smooth.
@@ -101,7 +106,6 @@ from dataclasses import asdict, dataclass, field
 from typing import Callable
 
 import emcee
-import nlopt
 import numpy as np
 from scipy.interpolate import RBFInterpolator
 from scipy.stats import qmc
@@ -112,10 +116,16 @@ from fitting.entry_point import bilinear_shift
 from fitting.likelihood import ResidualCorrelation, residual_correlation
 from fitting.optimise import FitResult, FitSettings, ForwardModel, surface_design_points
 
-__all__ = ["Posterior", "sample_posterior", "BOX_LOG_L_DROP"]
+__all__ = ["Posterior", "sample_posterior", "BOX_LOG_L_DROP", "BOX_POSTERIOR_DROP"]
 
 #: The design box reaches about this far below the maximum log-likelihood along each axis.
 BOX_LOG_L_DROP = 30.0
+
+#: ... and at least this far below the maximum log-posterior (the log-likelihood divided by the
+#: residuals' inflation): a Gaussian marginal's 4.5 sigma. Sized for the log-likelihood alone, a box
+#: for an inflation of 12 (the wax mixture truths) reached 2.2 sigma of the posterior and was
+#: enlarged every time (28 more renders for three parameters).
+BOX_POSTERIOR_DROP = 10.0
 
 #: Independent noise realisations (seeds) of the renders for the forward-model error of the optimum.
 MC_REALISATIONS = 5
@@ -150,36 +160,6 @@ DESIGN_PHOTONS_FACTOR = 16
 
 #: The render whose residuals measure their correlation has this many times the design's photons.
 CORRELATION_PHOTONS_FACTOR = 4
-
-
-#: Renders of the first realisation's short BOBYQA run from the fit's optimum (plus 5 per dimension).
-REFINE_EVALUATIONS = 8
-
-
-def _refine_optimum(log_l, x0, evaluations: int, step: float, lo=1e-6, hi=1 - 1e-6) -> np.ndarray:
-    """Local BOBYQA maximisation of ``log_l`` from ``x0`` within [lo, hi] (initial ``step``)."""
-    dim = len(x0)
-    lo, hi = np.broadcast_to(lo, (dim,)).astype(float), np.broadcast_to(hi, (dim,)).astype(float)
-    best = {"f": -math.inf, "x": np.array(x0, dtype=float)}
-
-    def objective(x, grad):
-        f = log_l(np.asarray(x))
-        if f > best["f"]:
-            best["f"], best["x"] = f, np.array(x, dtype=float)
-        return -f
-
-    opt = nlopt.opt(nlopt.LN_BOBYQA, dim)
-    opt.set_lower_bounds(lo)
-    opt.set_upper_bounds(hi)
-    opt.set_min_objective(objective)
-    opt.set_maxeval(int(evaluations))
-    opt.set_xtol_rel(1e-4)
-    opt.set_initial_step(np.full(dim, step))
-    try:
-        opt.optimize(np.clip(x0, lo, hi))
-    except (nlopt.RoundoffLimited, RuntimeError):
-        pass  # the best point seen is kept
-    return best["x"]
 
 
 def _profile_steps(family: Family, x, coords: "_Coordinates | None" = None) -> np.ndarray:
@@ -466,12 +446,24 @@ def _unit_hessian(log_l, x0, f0: float, delta: float):
     return hess, points, values
 
 
+def _regularised(hessian) -> np.ndarray:
+    """The curvature ``hessian`` with its negative eigenvalues clipped to 0 and the prior's precision
+    over a unit range added (positive definite)."""
+    vals, vecs = np.linalg.eigh(0.5 * (hessian + hessian.T))
+    return (vecs * np.maximum(vals, 0.0)) @ vecs.T + PRIOR_PRECISION * np.eye(len(vals))
+
+
+def _marginal_variance(hessian) -> np.ndarray:
+    """Per axis, the variance of the marginal of a Gaussian with curvature ``hessian`` (regularised):
+    the diagonal of its inverse, at least 1 / H_ii (the conditional's)."""
+    return np.diag(np.linalg.inv(_regularised(hessian)))
+
+
 def _misalignment(hessian) -> float:
     """How far a curvature is from axis-aligned: the sum over axes of log(H_ii (H^-1)_ii), each the
     variance inflation of that axis's marginal over its conditional (0 when H is diagonal), with H's
     negative eigenvalues clipped and the prior precision over a unit range added."""
-    vals, vecs = np.linalg.eigh(0.5 * (hessian + hessian.T))
-    h = (vecs * np.maximum(vals, 0.0)) @ vecs.T + PRIOR_PRECISION * np.eye(len(vals))
+    h = _regularised(hessian)
     return float(np.sum(np.log(np.diag(h) * np.diag(np.linalg.inv(h)))))
 
 
@@ -543,7 +535,7 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
     def feasible(z) -> bool:
         return not np.isnan(to_unit(z)[0])
 
-    first = _refine_optimum(log_l_z, coords.from_unit(x0), REFINE_EVALUATIONS + 5 * dim, 0.02, z_lo, z_hi)
+    first = coords.from_unit(x0)
     steps = _profile_steps(family, first, coords)
     optima = [_profile_optimum(log_l_z, first, steps, PROFILE_ITERATIONS, PROFILE_POINTS, z_lo, z_hi, feasible)]
     rng = np.random.default_rng(seed)
@@ -572,9 +564,10 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
                      + ", ".join(f"{k}x{k} px {r:.2f}" for k, r in correlation.ratios.items())
                      + f"): the log-likelihood is divided by {inflation:.2f}")
 
-    # the box reaches ~BOX_LOG_L_DROP below the maximum along each axis, and holds the realisations' optima
-    curvature = np.maximum(np.diag(hessian), 1e-6)
-    scale = np.clip(np.maximum(np.sqrt(2.0 * BOX_LOG_L_DROP / curvature), 3.0 * mc_sigma), 0.002, 0.5)
+    # the box reaches ~BOX_LOG_L_DROP below the maximum log-likelihood and BOX_POSTERIOR_DROP below the
+    # maximum log-posterior along each axis's marginal, and holds the realisations' optima
+    drop = max(BOX_LOG_L_DROP, BOX_POSTERIOR_DROP * inflation)
+    scale = np.clip(np.maximum(np.sqrt(2.0 * drop * _marginal_variance(hessian)), 3.0 * mc_sigma), 0.002, 0.5)
     design_x = list(coords.from_unit(np.array(design_u))) + [x0]
     design_y.append(f0)
 
