@@ -18,8 +18,9 @@ family's log-likelihood around the optimum):
    +-``PROFILE_STEP`` in the coordinate and in C-bar, halving at a vertex,
    widening while monotone, ``PROFILE_ITERATIONS`` passes) in the sampler's
    coordinates (chosen first: step 1), the first from the fit's optimum
-   (a BOBYQA run before it, 8 + 5 d renders, stopped on the surface's steps
-   as the fit's own local stage would), the others from random
+   (until 7c9f3a0 a BOBYQA run of 8 + 5 d renders came first; without it
+   the coverage batch stayed at 10 of 10 with 9-19 % fewer renders), the
+   others from random
    points about the first (``REALISATION_START_SPREAD``: a common start
    would shrink the scatter). The jackknife over each render's 8 batches
    would estimate this error with no further render, and was measured
