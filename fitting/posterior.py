@@ -460,6 +460,10 @@ def _marginal_variance(hessian) -> np.ndarray:
     return np.diag(np.linalg.inv(_regularised(hessian)))
 
 
+#: Differences of ``_misalignment`` below this are rounding (a sum of logs of ratios near 1).
+MISALIGNMENT_TIE = 1e-9
+
+
 def _misalignment(hessian) -> float:
     """How far a curvature is from axis-aligned: the sum over axes of log(H_ii (H^-1)_ii), each the
     variance inflation of that axis's marginal over its conditional (0 when H is diagonal), with H's
@@ -473,7 +477,8 @@ def _sampling_coordinates(family: Family, x0, hessian_unit) -> tuple[_Coordinate
 
     The unit box, or the appearance coordinates (C-bar in place of the forward lobe's coordinate)
     where the curvature, carried over by the coordinate map's Jacobian (H_z = J^T H_u J), is closer
-    to axis-aligned (``_misalignment``); the unit box when the map has no derivative at ``x0``.
+    to axis-aligned (``_misalignment``, by more than ``MISALIGNMENT_TIE``); the unit box when the map
+    has no derivative at ``x0`` and for a one-parameter family (a tie).
     """
     unit = _unit_coordinates(family)
     appearance = _appearance_coordinates(family)
@@ -488,7 +493,9 @@ def _sampling_coordinates(family: Family, x0, hessian_unit) -> tuple[_Coordinate
     if not np.all(np.isfinite(jacobian)):
         return unit, hessian_unit
     hessian_z = jacobian.T @ hessian_unit @ jacobian
-    if _misalignment(hessian_z) < _misalignment(hessian_unit):
+    # a tie (one axis: both are aligned, and log(h / h) is 0 up to rounding) keeps the unit box:
+    # the choice must not follow the last bit of the curvature
+    if _misalignment(hessian_z) < _misalignment(hessian_unit) - MISALIGNMENT_TIE:
         return appearance, hessian_z
     return unit, hessian_unit
 

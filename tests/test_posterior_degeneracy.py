@@ -102,3 +102,18 @@ def test_the_chain_is_not_moved_along_a_direction_much_wider_than_the_forward_mo
     assert 0.26 > SHIFT_SPREAD_RATIO * 0.03
     shift = _resolved_shift(np.array([0.0015, 0.5]), chain, mc_cov)
     np.testing.assert_allclose(shift, [0.0015, 0.0], atol=2e-5)  # the eigenbasis is the axes to sampling error
+
+
+def test_a_one_parameter_family_is_sampled_in_its_own_coordinate_whatever_the_rounding():
+    # one axis is aligned in either coordinate system, and log(h * (1/h)) is 0 only up to the last
+    # bit: the choice once followed that bit (CI drew the appearance coordinate for soap_hg while
+    # the same test on another machine drew g)
+    from fitting.posterior import _misalignment, _sampling_coordinates
+
+    hg = family("hg")
+    curvatures = np.geomspace(1.0, 1e6, 200)
+    rounded_below = [h for h in curvatures if _misalignment(np.array([[h / 0.98**2]])) < 0.0]
+    assert rounded_below, "no curvature in the sweep rounds below zero: the test would not test the tie"
+    for h in curvatures:
+        coords, _ = _sampling_coordinates(hg, np.array([0.5]), np.array([[h]]))
+        assert coords.names == hg.names
