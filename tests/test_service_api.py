@@ -175,7 +175,9 @@ def test_oversized_upload_is_413_with_or_without_a_length(service, key):
 
 def test_result_and_report_are_409_until_done_and_unknown_ids_404(service, key):
     with service.client(key) as c:
-        created = upload(c, DNG, SIDECAR, families="hg+iso").json()
+        # a new acquisition (the same photo with other options is one; the same options would return
+        # the fixture's finished job), fitted with one lobe: the cheapest job that is not done at once
+        created = upload(c, DNG, SIDECAR, families="vmf").json()
         job_id = created["job"]["id"]
         early = c.get(f"/api/jobs/{job_id}/result")
         early_report = c.get(f"/api/jobs/{job_id}/report")
@@ -185,7 +187,9 @@ def test_result_and_report_are_409_until_done_and_unknown_ids_404(service, key):
         assert c.get("/api/jobs/" + "0" * 32).status_code == 404
         assert c.get("/api/jobs/../../etc/passwd").status_code == 404
         assert c.get("/api/acquisitions/nope").status_code == 404
-        wait_for_job(c, job_id)
+        assert wait_for_job(c, job_id)["state"] == "done"
+        assert c.get(f"/api/jobs/{job_id}/result").status_code == 200
+        assert c.get(f"/api/jobs/{job_id}/report").status_code == 200
 
 
 def test_openapi_document_lists_the_api(service):
