@@ -69,11 +69,12 @@ def test_a_render_asked_for_twice_is_traced_once():
     assert model.renders == 4
 
 
-#: The samples fitted at the default budget in CI; SLABFIT_SLOW=full adds wax_hg (88 s) and the
-#: two-lobe wax_mix (180 s).
-ACCURACY_CASES = ["soap_hg", "soap_vmf", "wax_vmf"]
+#: The samples fitted at the default budget in CI; SLABFIT_SLOW=full adds the wax samples: wax_vmf
+#: (92 s; 114 s in CI's durations, and the reduced suite checks its accuracy through the race in
+#: test_model_selection's apple-glow test), wax_hg (88 s) and the two-lobe wax_mix (180 s).
+ACCURACY_CASES = ["soap_hg", "soap_vmf"]
 if FULL:
-    ACCURACY_CASES += ["wax_hg", "wax_mix"]
+    ACCURACY_CASES += ["wax_vmf", "wax_hg", "wax_mix"]
 
 
 @pytest.mark.slow

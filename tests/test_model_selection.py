@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import os
 from dataclasses import replace
@@ -13,6 +14,7 @@ import fitting.model_selection as selection
 from acquisition.load import load_measurement
 from fitting.model_selection import DISTINGUISHABLE_BIC, FitReport, fit_families
 from fitting.optimise import FitResult, FitSettings
+from renderer.phase import parse_phase
 from renderer.phase.families import family
 
 SAMPLES = Path(__file__).resolve().parents[1] / "samples"
@@ -108,6 +110,12 @@ def test_a_forward_vmf_lobe_wins_on_an_apple_shaped_wax_glow():
     assert report.best["family"] == "vmf"
     assert report.indistinguishable == []
     assert report.predicted_shape_class == "apple"
+    # and the winner meets issue 5's accuracy on this wax sample (the reduced suite's wax accuracy
+    # case; test_fit_polish fits it at the default budget under SLABFIT_SLOW=full). Measured in
+    # session 20: vmf:10.0013, C-bar 1.3e-5 and D_C 1.4e-4 off (34 s)
+    truth = parse_phase(json.loads((SAMPLES / "wax_vmf.truth.json").read_text())["phase"])
+    assert abs(report.best["mean_cosine"] - truth.mean_cosine) <= 0.02
+    assert abs(report.best["D_C"] - truth.D_C) <= 0.05
 
 
 def test_the_race_skips_the_local_stage_of_a_family_that_cannot_win(monkeypatch):
