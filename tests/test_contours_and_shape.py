@@ -10,6 +10,7 @@ import pytest
 from acquisition.contours import extract_contours, mirror_average
 from acquisition.registration import Registration
 from acquisition.shape import classify_contours, describe_contour
+from tests.slow_size import FULL
 
 REG = Registration((63.3, 64.1), 0.0, (1.0, 0.0), 0.0, "truth")
 
@@ -155,13 +156,19 @@ def test_a_strongly_forward_lobe_with_a_dim_entry_is_an_apple():
     assert back_trough(render.radiance, truth, 0.1, render.stderr**2) > 0.3
 
 
+#: The labels of the soap glows' 16x-photon references (a back trough of 1 % or more: apple):
+#: vmf:5 in soap is an apple, the same lobe with a tenth of backward HG a teardrop; vmf:12, whose
+#: dim entry region the former rule's axis gate missed, an apple. SLABFIT_SLOW=full renders the
+#: references (9.6M photons each, ~12 s on 2 cores) and checks these labels against them.
+REFERENCE_LABELS = {"hg:0.5": "teardrop", "vmf:5": "apple", "vmf:12": "apple",
+                    "0.9*vmf:5+0.1*hg:-0.3": "teardrop"}
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("spec", ["hg:0.5", "vmf:5", "vmf:12", "0.9*vmf:5+0.1*hg:-0.3"])
+@pytest.mark.parametrize("spec", sorted(REFERENCE_LABELS))
 def test_shape_class_of_a_render_is_that_of_its_low_noise_reference(spec):
     # the calibration's labels (acquisition/shape_calibration.py): a render of 600k photons is
-    # classified as its 16x-photon reference glow looks (a back trough of 1 % or more: apple);
-    # vmf:5 in soap is an apple, the same lobe with a tenth of backward HG a teardrop; vmf:12, whose
-    # dim entry region the former rule's axis gate missed, an apple
+    # classified as its 16x-photon reference glow looks
     from acquisition.shape_calibration import REFERENCE_FACTOR, REFERENCE_SEED, VISIBLE_TROUGH, measure
     from renderer.phase import parse_phase
     from renderer.slab_scene import Medium, SlabScene
@@ -170,10 +177,12 @@ def test_shape_class_of_a_render_is_that_of_its_low_noise_reference(spec):
     scene = SlabScene(image_shape=(128, 128), pixel_pitch_mm=0.1)
     truth = Registration(scene.entry_px, 0.0, scene.travel_direction_px, 0.0, "truth")
     medium = Medium(0.99, 0.01, parse_phase(spec))
-    reference = render_slab(scene, medium, TracerSettings(photons=REFERENCE_FACTOR * 600_000,
-                                                           seed=1 + REFERENCE_SEED))
-    label = "apple" if measure(reference.radiance, reference.stderr, scene, truth)[1] >= VISIBLE_TROUGH else "teardrop"
+    label = REFERENCE_LABELS[spec]
+    if FULL:
+        reference = render_slab(scene, medium, TracerSettings(photons=REFERENCE_FACTOR * 600_000,
+                                                               seed=1 + REFERENCE_SEED))
+        trough = measure(reference.radiance, reference.stderr, scene, truth)[1]
+        assert ("apple" if trough >= VISIBLE_TROUGH else "teardrop") == label, trough
     render = render_slab(scene, medium, TracerSettings(photons=600_000, seed=1))
     _, trough, contours = measure(render.radiance, render.stderr, scene, truth)
     assert classify_contours(contours, trough).shape_class == label
-    assert label == ("apple" if spec in ("vmf:5", "vmf:12") else "teardrop")

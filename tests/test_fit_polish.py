@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import pytest
@@ -12,7 +11,7 @@ from fitting.optimise import LOCAL_PHOTONS_FACTOR, POLISH_NOISE_SHARE, POLISH_TA
 from renderer.phase.families import family
 
 SAMPLES = Path(__file__).resolve().parents[1] / "samples"
-FULL = os.environ.get("SLABFIT_SLOW", "reduced") == "full"
+from tests.slow_size import FULL
 SETTINGS = dict(photons=8_000, global_evaluations=12, local_evaluations=12)
 
 

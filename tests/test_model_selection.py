@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from dataclasses import replace
 from pathlib import Path
 
@@ -18,7 +17,7 @@ from renderer.phase import parse_phase
 from renderer.phase.families import family
 
 SAMPLES = Path(__file__).resolve().parents[1] / "samples"
-FULL = os.environ.get("SLABFIT_SLOW", "reduced") == "full"
+from tests.slow_size import FULL
 
 
 def _fake_result(name: str, log_likelihood: float, stderr: float, values=None) -> FitResult:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import os
 
 import iadpython
 import numpy as np
@@ -14,7 +13,7 @@ from renderer.phase import parse_phase
 from renderer.slab_scene import Medium, SlabScene
 from renderer.slab_tracer import SlabRender, TracerSettings, render_slab
 
-FULL = os.environ.get("SLABFIT_SLOW", "reduced") == "full"
+from tests.slow_size import FULL
 
 # (albedo, optical thickness b = sigma_t T with sigma_t = 1/mm, g)
 AD_MEDIA_FULL = [(a, b, g) for a in (0.5, 0.9, 0.99) for b in (0.5, 2.0, 10.0) for g in (0.0, 0.5, 0.9)]

@@ -13,7 +13,7 @@ from analysis.study import StudyResult, analyse_study, reanalyse, run_study
 from analysis.study_config import StudyConfig, StudyConfigError, load_study_config, select_phase_functions
 from renderer.study_scenes import StudyRenderSettings, StudyScene
 
-FULL = os.environ.get("SLABFIT_SLOW", "reduced") == "full"
+from tests.slow_size import FULL
 
 SMALL_RENDER = {"width": 12, "height": 12, "spp": 4, "max_depth": 12, "rr_depth": 6, "seed": 0,
                 "envmap_rows": 16}

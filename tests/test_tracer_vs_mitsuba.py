@@ -50,7 +50,6 @@ Mitsuba tests skip when the backend is numpy (no vectorised variant).
 from __future__ import annotations
 
 import math
-import os
 
 import numpy as np
 import pytest
@@ -61,7 +60,7 @@ from renderer.mitsuba_slab import VolpathSettings, render_volpath, spot_geometry
 from renderer.slab_scene import Medium, SlabScene
 from renderer.slab_tracer import TracerSettings, render_slab
 
-FULL = os.environ.get("SLABFIT_SLOW", "reduced") == "full"
+from tests.slow_size import FULL
 
 #: Independent replicas per renderer.
 REPLICAS = 16
