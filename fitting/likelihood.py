@@ -36,7 +36,10 @@ noise sigma_i of log intensity (render noise u_i / m_i^2 plus a jitter
     P(k | l) = Phi((c + (k + 1) rho - l) / sigma) - Phi((c + k rho - l) / sigma),
 
 the lowest band open below and the highest open above; the offset c and the
-step rho are profiled out numerically (Nelder-Mead in (c, log rho)).
+step rho are profiled out numerically: Newton's method with the analytic
+gradient and Hessian (log P is jointly concave in (c, rho)); Nelder-Mead in
+(c, log rho) too where many pixels sit at the band floor (``BAND_FLOOR``:
+there the surface has several maxima) or Newton does not converge.
 """
 
 from __future__ import annotations
@@ -123,18 +126,105 @@ def raw_log_likelihood(data, data_variance, valid, model, model_variance=None,
     return LikelihoodResult(log_l, s, chi2, n, (s,))
 
 
-def _band_log_probability(band, top_band, log_model, sigma, offset, step):
+#: Probability below which a pixel's band counts as unexplained (an outlier: the least any pixel adds).
+BAND_FLOOR = 1e-300
+_LOG_BAND_FLOOR = math.log(BAND_FLOOR)
+
+def _band_terms(band, top_band, log_model, sigma, offset, step, derivatives: bool = False):
+    """log P(k_i | l_i) of every pixel (module docstring), and with ``derivatives`` its gradient
+    and Hessian summed over the pixels, in (offset c, step rho).
+
+    The edges a_i = (c + k_i rho - l_i) / sigma_i and b_i = (c + (k_i + 1) rho - l_i) / sigma_i are
+    linear in (c, rho), so dP/dc = (phi(b) - phi(a)) / sigma, dP/drho = ((k + 1) phi(b) - k phi(a))
+    / sigma, and the second derivatives carry phi'(x) = -x phi(x); an open edge (the lowest band's
+    lower, the top band's upper) contributes nothing.
+    """
     lower = (offset + band * step - log_model) / sigma
     upper = (offset + (band + 1) * step - log_model) / sigma
     # the lowest band has no lower edge, the top band no upper one
-    lower = np.where(band <= 0, -np.inf, lower)
-    upper = np.where(band >= top_band, np.inf, upper)
-    # P = Phi(upper) - Phi(lower), in a cancellation-free form on either tail
+    open_lower, open_upper = band <= 0, band >= top_band
+    lower = np.where(open_lower, -np.inf, lower)
+    upper = np.where(open_upper, np.inf, upper)
+    # log P = log(Phi(upper) - Phi(lower)) from the log-cdfs, on the tail where they do not cancel,
+    # then log(P + BAND_FLOOR): a pixel no band edge explains (a render's empty pixel under the
+    # glow) costs at most -log(BAND_FLOOR), smoothly, so the derivatives below are its own
     both_high = lower > 0
-    p = np.where(both_high,
-                 0.5 * (special.erfc(lower / math.sqrt(2)) - special.erfc(upper / math.sqrt(2))),
-                 0.5 * (special.erfc(-upper / math.sqrt(2)) - special.erfc(-lower / math.sqrt(2))))
-    return np.log(np.maximum(p, 1e-300))
+    near = np.where(both_high, special.log_ndtr(-lower), special.log_ndtr(upper))
+    far = np.where(both_high, special.log_ndtr(-upper), special.log_ndtr(lower))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        exact = near + np.log1p(-np.exp(far - near))
+    log_p = np.logaddexp(np.nan_to_num(exact, nan=-np.inf), _LOG_BAND_FLOOR)
+    if not derivatives:
+        return log_p
+    log_sqrt_2pi = 0.5 * math.log(2.0 * math.pi)
+    a = np.where(open_lower, 0.0, lower)
+    b = np.where(open_upper, 0.0, upper)
+    # phi(edge) / (sigma (P + floor)), formed in logs (the exponent is below -log(floor))
+    phi_a = np.where(open_lower, 0.0, np.exp(-0.5 * a * a - log_sqrt_2pi - log_p)) / sigma
+    phi_b = np.where(open_upper, 0.0, np.exp(-0.5 * b * b - log_sqrt_2pi - log_p)) / sigma
+    k = band.astype(np.float64)
+    # first and second derivatives of P, over P + floor (phi' = -x phi): those of log(P + floor)
+    d_c = phi_b - phi_a
+    d_rho = (k + 1.0) * phi_b - k * phi_a
+    sa, sb = a * phi_a / sigma, b * phi_b / sigma
+    dd_cc = sa - sb
+    dd_crho = k * sa - (k + 1.0) * sb
+    dd_rhorho = k * k * sa - (k + 1.0) ** 2 * sb
+    gradient = np.array([d_c.sum(), d_rho.sum()])
+    hessian = np.array([[np.sum(dd_cc - d_c * d_c), np.sum(dd_crho - d_c * d_rho)],
+                        [np.sum(dd_crho - d_c * d_rho), np.sum(dd_rhorho - d_rho * d_rho)]])
+    return log_p, gradient, hessian
+
+
+#: Newton's iterations and its stopping step (in the offset and the step, log-intensity units) when
+#: the band likelihood profiles out (c, rho); Nelder-Mead takes over if they do not converge.
+PROFILE_NEWTON_ITERATIONS = 50
+PROFILE_NEWTON_TOLERANCE = 1e-9
+
+
+#: Share of pixels at the band floor (log P within 50 of it) above which the profile also runs
+#: Nelder-Mead and keeps the better maximum: a 500-photon soap render left 29 % there, and Newton's
+#: maximum (-7.5M) was a local one (Nelder-Mead's -3.45M); at 4000 photons 3 %, the two agreed.
+UNEXPLAINED_SHARE = 0.05
+
+
+def _profile_bands(band, top_band, log_model, sigma, initial):
+    """(log L, c, rho, every pixel's log P) at the maximum over the band offset and step, by
+    Newton's method; None when it does not converge.
+
+    log P(k | l) is jointly concave in (c, rho): P is the integral of the log-concave normal density
+    over the convex set a(c, rho) < x < b(c, rho) (Prekopa's theorem), so Newton's step with a
+    backtracking line search climbs to the one maximum. The floor (``BAND_FLOOR``) breaks that for
+    the pixels at it, which is why the caller checks how many there are.
+    """
+    theta = np.array([initial[0], max(initial[1], 1e-3)], dtype=float)
+    log_p, gradient, hessian = _band_terms(band, top_band, log_model, sigma, *theta, derivatives=True)
+    value = float(log_p.sum())
+    for _ in range(PROFILE_NEWTON_ITERATIONS):
+        try:
+            eigen = np.linalg.eigvalsh(hessian)
+            step = -np.linalg.solve(hessian, gradient) if np.all(eigen < 0) else None
+        except np.linalg.LinAlgError:
+            step = None
+        if step is None or not np.all(np.isfinite(step)):
+            step = gradient / max(float(np.abs(hessian).max()), 1.0)  # ascent along the gradient
+        length = 1.0
+        while True:
+            trial = theta + length * step
+            if trial[1] > 0:
+                trial_log_p = _band_terms(band, top_band, log_model, sigma, *trial)
+                trial_value = float(trial_log_p.sum())
+                if trial_value >= value - 1e-12 * abs(value):
+                    break
+            length *= 0.5
+            if length < 1e-10:
+                return None
+        moved = float(np.max(np.abs(trial - theta)))
+        theta, value = trial, trial_value
+        if moved < PROFILE_NEWTON_TOLERANCE:
+            return value, float(theta[0]), float(theta[1]), trial_log_p
+        _, gradient, hessian = _band_terms(band, top_band, log_model, sigma, *theta, derivatives=True)
+    return None
 
 
 def posterised_log_likelihood(band, valid, model, model_variance=None,
@@ -175,15 +265,20 @@ def posterised_log_likelihood(band, valid, model, model_variance=None,
         offset0 = lo - 1.5 * step0
         initial = (offset0, step0)
 
-    def negative(p):
-        offset, log_step = p
-        return -float(np.sum(_band_log_probability(kk, top, log_m, sigma, offset, math.exp(log_step))))
+    found = _profile_bands(kk, top, log_m, sigma, initial)
+    log_l, offset, step, log_p = found if found is not None else (-math.inf, initial[0], initial[1], None)
+    if log_p is None or np.count_nonzero(log_p < _LOG_BAND_FLOOR + 50.0) > UNEXPLAINED_SHARE * kk.size:
+        # the floor's pixels make the surface non-concave (several maxima): the search before the
+        # Newton profile, from the same start, and the better of the two
+        def negative(p):
+            offset, log_step = p
+            return -float(np.sum(_band_terms(kk, top, log_m, sigma, offset, math.exp(log_step))))
 
-    start = np.array([initial[0], math.log(max(initial[1], 1e-3))])
-    res = optimize.minimize(negative, start, method="Nelder-Mead",
-                            options={"xatol": 1e-4, "fatol": 1e-6, "maxiter": 400})
-    offset, step = float(res.x[0]), float(math.exp(res.x[1]))
-    log_l = -float(res.fun)
+        start = np.array([initial[0], math.log(max(initial[1], 1e-3))])
+        res = optimize.minimize(negative, start, method="Nelder-Mead",
+                                options={"xatol": 1e-4, "fatol": 1e-6, "maxiter": 400})
+        if -float(res.fun) > log_l:
+            offset, step, log_l = float(res.x[0]), float(math.exp(res.x[1])), -float(res.fun)
     if not math.isfinite(log_l):
         log_l = _IMPOSSIBLE
     return LikelihoodResult(log_l, math.exp(-offset), -2.0 * log_l, int(use.sum()), (offset, step))

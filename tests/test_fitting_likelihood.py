@@ -53,6 +53,97 @@ def test_posterised_offsets_are_recovered_and_the_true_model_wins():
     assert true.log_likelihood > wrong.log_likelihood + 50
 
 
+def _noisy_bands(rng, width=9.0, noise=0.08):
+    """A posterised glow (8 bands of 0.6 in log intensity) seen through log-normal jitter, and the
+    render: the glow with a few empty pixels under it, as a render at few photons has."""
+    model = _glow(width=width)
+    band = np.clip(np.floor((np.log(model) + noise * rng.normal(size=model.shape) - math.log(1e-3) - 0.2) / 0.6),
+                   0, 7).astype(int)
+    render = model.copy()
+    render[rng.random(model.shape) < 0.002] = 0.0
+    return band, render, rng.random(model.shape) * 0.01 * model**2
+
+
+def test_band_likelihood_derivatives_match_finite_differences(rng):
+    # the gradient and Hessian Newton's profile uses, against central differences of the summed
+    # log P (steps 1e-4 in log-intensity units: truncation ~1e-8, rounding ~1e-9 relative)
+    from fitting.likelihood import LOG_JITTER, _band_terms
+
+    band, render, variance = _noisy_bands(rng)
+    floor = render[render > 0].min() * 1e-3
+    log_m = np.log(np.maximum(render, floor)).ravel()
+    sigma = np.sqrt(LOG_JITTER**2 + np.minimum(variance.ravel() / np.maximum(render.ravel(), floor) ** 2, 4.0))
+    k = band.ravel()
+    theta = np.array([math.log(1e-3) + 0.3, 0.55])
+
+    def total(t):
+        return float(np.sum(_band_terms(k, 7, log_m, sigma, *t)))
+
+    _, gradient, hessian = _band_terms(k, 7, log_m, sigma, *theta, derivatives=True)
+    h = 1e-4
+    eye = np.eye(2) * h
+    numeric_gradient = np.array([(total(theta + e) - total(theta - e)) / (2 * h) for e in eye])
+    numeric_hessian = np.array([[(total(theta + e + f) - total(theta + e - f) - total(theta - e + f)
+                                  + total(theta - e - f)) / (4 * h * h) for f in eye] for e in eye])
+    np.testing.assert_allclose(gradient, numeric_gradient, rtol=1e-5, atol=1e-3)
+    np.testing.assert_allclose(hessian, numeric_hessian, rtol=1e-4)
+
+
+def test_band_profile_is_the_maximum_nelder_mead_and_a_grid_find(rng):
+    # Newton's profile of (offset, step) against the former Nelder-Mead search (tight tolerances,
+    # started at Newton's answer and at the default start) and a 41 x 41 grid around it
+    import fitting.likelihood as likelihood
+    from scipy import optimize
+
+    band, render, variance = _noisy_bands(rng)
+    result = posterised_log_likelihood(band, np.ones(band.shape, bool), render, variance)
+    offset, step = result.nuisance
+    valid = np.ones(band.shape, bool)
+    floor = render[render > 0].min() * 1e-3
+    log_m = np.log(np.maximum(render, floor)).ravel()
+    sigma = np.sqrt(likelihood.LOG_JITTER**2 + np.minimum(variance.ravel() / np.maximum(render.ravel(), floor) ** 2, 4.0))
+
+    def negative(p):
+        return -float(np.sum(likelihood._band_terms(band.ravel(), 7, log_m, sigma, p[0], math.exp(p[1]))))
+
+    searched = optimize.minimize(negative, [offset + 0.05, math.log(step) - 0.05], method="Nelder-Mead",
+                                 options={"xatol": 1e-9, "fatol": 1e-9, "maxiter": 4000})
+    assert result.log_likelihood >= -searched.fun - 1e-6
+    assert result.log_likelihood == pytest.approx(-negative([offset, math.log(step)]), rel=1e-12)
+    grid = [-negative([offset + dc, math.log(step + dr)]) for dc in np.linspace(-0.02, 0.02, 41)
+            for dr in np.linspace(-0.02, 0.02, 41)]
+    assert result.log_likelihood >= max(grid) - 1e-9
+    assert posterised_log_likelihood(band, valid, render, variance, initial=(offset - 1.0, 2 * step)).log_likelihood \
+        == pytest.approx(result.log_likelihood, rel=1e-10)  # the same maximum from a poor start
+
+
+def test_band_profile_of_a_render_that_explains_few_pixels_keeps_the_better_search(monkeypatch):
+    # a 500-photon render of the posterised soap sample leaves ~29 % of the pixels at the band
+    # floor: the surface has several maxima, and Newton's from the default start was a local one
+    # (-7.5M against Nelder-Mead's -3.45M, measured in session 20); the profile keeps the better
+    from pathlib import Path
+
+    import fitting.likelihood as likelihood
+    from acquisition.load import load_measurement
+    from fitting.optimise import ForwardModel
+    from renderer.phase.families import family
+
+    measurement = load_measurement(Path(__file__).resolve().parents[1] / "samples" / "soap_hg.png")
+    _, render = ForwardModel(measurement, family("hg")).score([0.5], 500, 100, weighted=False)
+    image, variance = render.radiance, render.stderr**2
+
+    def profile():
+        return posterised_log_likelihood(measurement.band, measurement.valid, image, variance).log_likelihood
+
+    both = profile()
+    monkeypatch.setattr(likelihood, "UNEXPLAINED_SHARE", 1.0)
+    newton_only = profile()
+    monkeypatch.setattr(likelihood, "_profile_bands", lambda *args: None)
+    searched = profile()
+    assert newton_only < searched, "Newton found the global maximum: the case does not test the fallback"
+    assert both >= searched and math.isfinite(both)
+
+
 def _noisy_renders(width, n_renders, rng, photons=20.0):
     """Monte Carlo-like renders of the glow: Poisson-like noise whose variance follows the glow's shape."""
     mean = _glow(width=width)
