@@ -47,12 +47,17 @@ def test_the_polish_asks_for_the_photons_that_quiet_its_renders(share, expected)
 
 
 def test_quiet_renders_are_not_polished():
-    # soap_hg with 480k local photons: the render's variance is under POLISH_NOISE_SHARE = 2 x the
-    # data's (measured 1.7-1.9x before the tracer's direction MIS, which halved it)
-    measurement = load_measurement(SAMPLES / "soap_hg.dng")
-    fit = fit_family(measurement, family("hg"), FitSettings(photons=480_000 // LOCAL_PHOTONS_FACTOR,
-                                                            global_evaluations=8, local_evaluations=8))
+    # soap_hg, a local stage that ended at the truth with 480k photons: the render's variance is
+    # under POLISH_NOISE_SHARE = 2 x the data's (measured 1.7-1.9x before the tracer's direction
+    # MIS, which halved it), so the polish stage renders once, to measure that, and stops
+    from fitting.optimise import ForwardModel, _polish, _result
+
+    hg = family("hg")
+    model = ForwardModel(load_measurement(SAMPLES / "soap_hg.dng"), hg)
+    local = _result(hg, hg.to_unit([0.5]), True, {"local": {"photons": 480_000}}, 0, 0.0)
+    fit = _polish(model, local, FitSettings(photons=480_000 // LOCAL_PHOTONS_FACTOR))
     assert "polish" not in fit.status and fit.status["polish_share"] <= POLISH_NOISE_SHARE
+    assert model.renders == 1 and fit.parameters == local.parameters
 
 
 def test_a_render_asked_for_twice_is_traced_once():
