@@ -85,33 +85,34 @@ def test_fit_cli_writes_the_report(tmp_path, capsys):
     assert "best:" in printed and "entry point (fitted with the phase function)" in printed
 
 
-def test_posterior_reports_intervals_and_chain_diagnostics():
-    from fitting.posterior import Posterior, sample_posterior
+@pytest.fixture(scope="module")
+def posterior_fit(tmp_path_factory):
+    """``slabfit fit --posterior`` on the soap HG sample at a small budget: (fit.json, report text)."""
+    folder = tmp_path_factory.mktemp("posterior_fit")
+    assert main(["fit", str(SAMPLES / "soap_hg.dng"), "--family", "hg", "--photons", "3000",
+                 "--evaluations", "5", "--posterior", "--report", str(folder / "fit.html"),
+                 "--json", str(folder / "fit.json")]) == 0
+    return json.loads((folder / "fit.json").read_text()), (folder / "fit.html").read_text()
 
-    measurement = load_measurement(SAMPLES / "soap_hg.dng")
-    settings = FitSettings(photons=3_000, global_evaluations=6, local_evaluations=6)
-    fit = fit_family(measurement, family("hg"), settings)
-    post = sample_posterior(measurement, family("hg"), fit, settings, max_steps=3_000)
+
+def test_posterior_reports_intervals_and_chain_diagnostics(posterior_fit):
+    best = posterior_fit[0]["best"]
+    post = best["posterior"]
     for key in ("g", "mean_cosine", "D_C", "C2"):
-        lo95, hi95 = post.interval95[key]
-        lo68, hi68 = post.interval68[key]
-        assert lo95 <= lo68 <= post.median[key] <= hi68 <= hi95
-    assert post.median["mean_cosine"] == pytest.approx(post.median["g"])  # HG: C-bar = g
-    assert all(np.isfinite(post.tau)) and 0.1 < post.acceptance < 0.9
-    assert post.effective_samples > 50
-    assert np.isfinite(post.verified_log_likelihood)
-    assert Posterior.from_json(post.to_json()) == post
+        lo95, hi95 = best["interval95"][key]
+        lo68, hi68 = best["interval68"][key]
+        assert lo95 <= lo68 <= post["median"][key] <= hi68 <= hi95
+    assert post["median"]["mean_cosine"] == pytest.approx(post["median"]["g"])  # HG: C-bar = g
+    assert all(np.isfinite(post["tau"])) and 0.1 < post["acceptance"] < 0.9
+    assert post["effective_samples"] > 50
+    assert np.isfinite(post["verified_log_likelihood"])
 
 
-def test_fit_report_is_one_self_contained_html_file(tmp_path):
+def test_fit_report_is_one_self_contained_html_file(posterior_fit):
     import re
 
-    out = tmp_path / "fit.html"
-    assert main(["fit", str(SAMPLES / "soap_hg.dng"), "--family", "hg", "--photons", "3000",
-                 "--evaluations", "5", "--posterior", "--report", str(out), "--json", str(tmp_path / "fit.json")]) == 0
-    text = out.read_text()
+    best, text = posterior_fit[0]["best"], posterior_fit[1]
     # with a posterior, the reported estimate is its median (the intervals' centre), the optimum kept
-    best = json.loads((tmp_path / "fit.json").read_text())["best"]
     assert best["estimate"] == "posterior median" and "optimum" in best
     assert best["entry_source"] == "sidecar" and best["entry_px"] == pytest.approx([64.0, 95.5])
     assert best["mean_cosine"] == best["posterior"]["median"]["mean_cosine"]

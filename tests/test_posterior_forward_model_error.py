@@ -10,7 +10,7 @@ from scipy import stats
 
 from acquisition.load import load_measurement
 from fitting.optimise import FitSettings, ForwardModel, fit_family
-from fitting.posterior import DESIGN_PHOTONS_FACTOR, _forward_model_error, _student_t_draws, sample_posterior
+from fitting.posterior import DESIGN_PHOTONS_FACTOR, Posterior, _forward_model_error, _student_t_draws, sample_posterior
 from renderer.phase.families import family
 from tests.chi2 import chi2_pvalue
 
@@ -49,6 +49,7 @@ def test_posterior_forward_model_error_matches_the_scatter_of_independent_render
     settings = FitSettings(photons=8_000, global_evaluations=6, local_evaluations=6)
     fit = fit_family(measurement, family("hg"), settings)
     post = sample_posterior(measurement, family("hg"), fit, settings, max_steps=2_000)
+    assert Posterior.from_json(post.to_json()) == post  # the result type's JSON round trip
     model = ForwardModel(measurement, family("hg"))
     g0 = post.median["g"]
     grid = g0 + np.linspace(-0.02, 0.02, 13)
