@@ -87,10 +87,11 @@ from acquisition.shape import ShapeClass, back_trough, classify_contours
 from renderer.phase.families import FAMILIES, Family, family
 from fitting.optimise import (POLISH_TARGET_SHARE, VERIFY_MAX_PHOTONS_FACTOR, VERIFY_PHOTONS_FACTOR,
                               VERIFY_SEED_OFFSET, FitResult, FitSettings, ForwardModel, continue_fit, fit_family,
-                              global_fit, nested_start, polish_fit, refine_verification)
+                              global_fit, nested_start, polish_fit, refine_verification, screened)
 
 __all__ = ["FitReport", "fit_families", "predicted_shape", "DISTINGUISHABLE_BIC", "REFINE_ROUNDS", "REFINE_WORTH_SHARE",
-           "RACE_MIN_REFINED", "RACE_GAIN_FACTOR", "COLLAPSED_SHARE", "POLISH_RIVALS_PER_KIND"]
+           "RACE_MIN_REFINED", "RACE_GAIN_FACTOR", "COLLAPSED_SHARE", "POLISH_RIVALS_PER_KIND",
+           "RIVAL_SCOUT_SHARE"]
 
 #: BIC difference above which the data tell two families apart.
 DISTINGUISHABLE_BIC = 10.0
@@ -112,6 +113,9 @@ RACE_GAIN_FACTOR = 2.0
 #: took 198 s against 109 s (a second HG rival, ``hg+iso``, polished for nothing, and the
 #: refinements that followed), and on wax_mix no rival was polished either way.
 POLISH_RIVALS_PER_KIND = 1
+#: A rival's polish scouts first at this multiple of the polish's target render noise (a quarter of
+#: its photons, :func:`_scouted_polish`).
+RIVAL_SCOUT_SHARE = 4.0
 #: A two-component family whose global optimum gives its second component at most this weight has
 #: collapsed onto its nested lobe; the race does not refine it (:func:`_race`).
 COLLAPSED_SHARE = 1e-3
@@ -391,7 +395,11 @@ def _polish_contenders(measurement, families, results, entries, settings, n_pixe
             if progress is not None:
                 progress({"family": name, **info})
 
-        fit = polish_fit(measurement, families[name], results[name], settings, progress=polish_progress)
+        if rival is winner or screened(results[name].status):
+            fit = polish_fit(measurement, families[name], results[name], settings, progress=polish_progress)
+        else:
+            fit = _scouted_polish(measurement, families[name], results[name], winner, settings, n_pixels,
+                                  polish_progress)
         gained = fit.log_likelihood - before
         gained = gained if math.isfinite(gained) else 0.0  # a start or end with no likelihood (-inf)
         results[name] = replace(fit, status={**fit.status, "polish_gain": gained})
@@ -399,6 +407,40 @@ def _polish_contenders(measurement, families, results, entries, settings, n_pixe
         gain = max(gain, gained)
         entries = _ranked(results, families, n_pixels)
     return entries
+
+
+def _scouted_polish(measurement, fam, result, winner: dict, settings, n_pixels: int, progress):
+    """A rival's polish (:func:`_polish_contenders`): a scout first, the full polish if it comes within reach.
+
+    The scout polishes with ``RIVAL_SCOUT_SHARE`` x ``POLISH_TARGET_SHARE`` of render noise (about
+    1 / ``RIVAL_SCOUT_SHARE`` of the polish's photons, still many times the local stage's). A rival
+    still trailing the polished winner by more than ``RACE_GAIN_FACTOR`` x 2 x the scout's gain (in
+    BIC, as the rivals' gate) plus twice the difference's Monte Carlo error is beyond the full
+    polish's reach, which from the scout's end gains what the last factor of render noise costs;
+    it is reported at the scout's verified optimum, ``status["polish"]["scout"]`` saying so. Within
+    reach, the full polish continues from the scout's end. Measured on the 256 x 256 soap benchmark
+    truth (``hg:0.5``, session 20): the rival ``vmf+vmf``'s full polish (14 renders at 544k
+    photons, 24 s) gained 114 in log L and left it 737 behind the polished ``hg``.
+    """
+    before = result.log_likelihood
+    scout = polish_fit(measurement, fam, result, settings, progress=progress,
+                       target_share=RIVAL_SCOUT_SHARE * POLISH_TARGET_SHARE)
+    if "polish" not in scout.status:  # quiet enough for the scout: the full polish decides
+        return polish_fit(measurement, fam, result, settings, progress=progress)
+    gained = scout.log_likelihood - before
+    gained = gained if math.isfinite(gained) else 0.0
+    k_rival, k_winner = fam.dimension + 1, len(winner["parameters"]) + 1
+    behind_bic = 2.0 * (winner["log_likelihood"] - scout.log_likelihood) + (k_rival - k_winner) * math.log(max(n_pixels, 2))
+    reach = RACE_GAIN_FACTOR * 2.0 * max(gained, 0.0) + 2.0 * _delta_bic_stderr(
+        scout.log_likelihood_stderr, winner["log_likelihood_stderr"])
+    if behind_bic > reach:
+        record = {**scout.status["polish"], "scout": True,
+                  "message": f"{scout.status['polish'].get('message', '')}; scout at "
+                             f"{RIVAL_SCOUT_SHARE:g}x the target render noise: {behind_bic:.0f} behind "
+                             f"the winner in BIC, beyond the full polish's reach ({reach:.0f})"}
+        return replace(scout, status={**scout.status, "polish": record})
+    full = polish_fit(measurement, fam, scout, settings, progress=progress)
+    return replace(full, status={**full.status, "polish": {**full.status.get("polish", {}), "scouted": True}})
 
 
 def _chosen(entries: list[dict], families: dict) -> dict:

@@ -86,7 +86,7 @@ from renderer.slab_scene import Medium, SlabScene
 from renderer.slab_tracer import TracerSettings, render_slab
 
 __all__ = ["FitResult", "FitSettings", "fit_family", "global_fit", "continue_fit", "ForwardModel", "verify_fit",
-           "refine_verification", "polish_fit", "nested_start", "screen_and_race", "response_surface_polish",
+           "refine_verification", "polish_fit", "nested_start", "screen_and_race", "screened", "response_surface_polish",
            "surface_design_points", "VERIFY_PHOTONS_FACTOR",
            "VERIFY_SEED_OFFSET", "verify_quietly", "VERIFY_STDERR_FACTOR", "VERIFY_MAX_PHOTONS_FACTOR"]
 
@@ -570,7 +570,7 @@ def screen_and_race(model: ForwardModel, first, settings: FitSettings, status: d
     return points[winner].copy()
 
 
-def _screened(status: dict) -> bool:
+def screened(status: dict) -> bool:
     """Whether the global stage screened and raced (:func:`screen_and_race`): a sharp two-component fit."""
     return status.get("global", {}).get("method") == "screen"
 
@@ -589,7 +589,7 @@ def continue_fit(measurement: Measurement, family: Family, result: FitResult,
     local.set_xtol_rel(settings.xtol_rel)
     local.set_initial_step(np.full(dim, 0.05))
     start = family.to_unit([result.parameters[n] for n in family.names])
-    factor = SCREEN_LOCAL_PHOTONS_FACTOR if _screened(status) else LOCAL_PHOTONS_FACTOR
+    factor = SCREEN_LOCAL_PHOTONS_FACTOR if screened(status) else LOCAL_PHOTONS_FACTOR
     x, code = _search(model, local, start, factor * settings.photons, settings.seed, "local", status, progress)
     out = _result(family, x, bool(result.success and code > 0), status, result.nfev, 0.0)
     local_optimum = out
@@ -678,20 +678,27 @@ def _search(model: ForwardModel, opt, start, photons: int, seed: int, stage: str
     return np.asarray(x, dtype=float), code
 
 
-def polish_photons(photons: int, share: float, step: int, cap: int) -> int:
+def polish_photons(photons: int, share: float, step: int, cap: int,
+                   target_share: float = POLISH_TARGET_SHARE) -> int:
     """The photons that bring a render-noise ``share`` measured at ``photons`` to the polish's target.
 
     A render's variance falls as 1 / photons, so the share does: ``photons * share /
-    POLISH_TARGET_SHARE``, with ``POLISH_MARGIN`` to spare (a sharp lobe's rare bright spikes make
-    the measured share itself noisy), rounded up to a multiple of ``step``, at most ``cap``.
+    target_share`` (``POLISH_TARGET_SHARE`` by default), with ``POLISH_MARGIN`` to spare (a sharp
+    lobe's rare bright spikes make the measured share itself noisy), rounded up to a multiple of
+    ``step``, at most ``cap``.
     """
-    wanted = photons * share * POLISH_MARGIN / POLISH_TARGET_SHARE
+    wanted = photons * share * POLISH_MARGIN / target_share
     return int(min(cap, max(photons + step, step * math.ceil(wanted / step))))
 
 
-def _polish(model: ForwardModel, result: FitResult, settings: FitSettings, progress=None) -> FitResult:
+def _polish(model: ForwardModel, result: FitResult, settings: FitSettings, progress=None,
+            target_share: float = POLISH_TARGET_SHARE) -> FitResult:
     """Stage 3 (module docstring): the local search again with photons enough for the data, or by
-    response surfaces after screening (:func:`response_surface_polish`)."""
+    response surfaces after screening (:func:`response_surface_polish`).
+
+    ``target_share``: the render-noise share the polish's photons aim at (and below which none is
+    needed), ``POLISH_TARGET_SHARE`` by default; a larger one polishes with fewer photons (the
+    scout of a rival, ``fitting.model_selection``). The response surfaces keep their photons."""
     family = model.family
     renders = model.renders
     values = np.array([result.parameters[n] for n in family.names])
@@ -699,17 +706,18 @@ def _polish(model: ForwardModel, result: FitResult, settings: FitSettings, progr
     like, render = model.score(values, photons, settings.seed, weighted=False)
     share = model.render_noise_share(render, like.scale)
     status = dict(result.status, polish_share=share)
-    if share <= POLISH_NOISE_SHARE:
+    quiet = max(POLISH_NOISE_SHARE, target_share)
+    if share <= quiet:
         return replace(result, status=status, nfev=result.nfev + model.renders - renders)
-    if _screened(result.status):
+    if screened(result.status):
         x = response_surface_polish(model, family.to_unit(values), photons,
                                     settings.seed + POLISH_SEED_OFFSET, status, progress)
         return _moved(result, family, x, model.renders - renders, result.success, status)
     cap = POLISH_MAX_PHOTONS_FACTOR * settings.photons
     for _ in range(POLISH_PROBES):
-        if share <= POLISH_TARGET_SHARE or photons >= cap:
+        if share <= target_share or photons >= cap:
             break
-        photons = polish_photons(photons, share, settings.photons, cap)
+        photons = polish_photons(photons, share, settings.photons, cap, target_share)
         like, render = model.score(values, photons, settings.seed + POLISH_SEED_OFFSET, weighted=False)
         share = model.render_noise_share(render, like.scale)
     status["polish_share"] = share
@@ -898,15 +906,17 @@ def refine_verification(measurement: Measurement, family: Family, result: FitRes
 
 
 def polish_fit(measurement: Measurement, family: Family, result: FitResult,
-               settings: FitSettings | None = None, progress: Callable[[dict], None] | None = None) -> FitResult:
+               settings: FitSettings | None = None, progress: Callable[[dict], None] | None = None,
+               target_share: float = POLISH_TARGET_SHARE) -> FitResult:
     """Stage 3 and a new verification for a fit made with ``polish=False`` (module docstring).
 
-    ``result`` is returned as it is when its renders were quiet enough already.
+    ``result`` is returned as it is when its renders were quiet enough already (below
+    ``target_share``: :func:`_polish`).
     """
     settings = settings or FitSettings()
     model = ForwardModel(measurement, family)
     t0 = time.perf_counter()
-    polished = _polish(model, result, settings, progress)
+    polished = _polish(model, result, settings, progress, target_share)
     if "polish" in polished.status:
         polished = verify_quietly(model, polished, settings)
         polished = _kept_polish(model, result, polished)

@@ -30,11 +30,16 @@ def _fake_result(name: str, log_likelihood: float, stderr: float, values=None) -
                      log_likelihood_stderr=stderr)
 
 
+def _scouted(result):
+    """A stand-in polish's result as a rival's scout returns it (``status["polish"]`` set)."""
+    return replace(result, status={**result.status, "polish": {"method": "bobyqa"}})
+
+
 def _run_race(monkeypatch, names, global_fit, continue_fit, refine_verification=None) -> FitReport:
     """fit_families over ``names`` with the race's stages replaced by stand-ins (no polish)."""
     monkeypatch.setattr(selection, "global_fit", global_fit)
     monkeypatch.setattr(selection, "continue_fit", continue_fit)
-    monkeypatch.setattr(selection, "polish_fit", lambda measurement, fam, result, settings=None, progress=None: result)
+    monkeypatch.setattr(selection, "polish_fit", lambda measurement, fam, result, settings=None, progress=None, target_share=None: result)
     monkeypatch.setattr(selection, "refine_verification",
                         refine_verification or (lambda measurement, fam, result, factor=4: result))
     return fit_families(load_measurement(SAMPLES / "soap_hg.dng"), list(names))
@@ -53,7 +58,9 @@ def stand_in_fits(monkeypatch):
         value, stderr, _ = table[fam.name]
         return _fake_result(fam.name, value, stderr)
 
-    def polish_fit(measurement, fam, result, settings=None, progress=None):
+    def polish_fit(measurement, fam, result, settings=None, progress=None, target_share=None):
+        if target_share is not None:  # a rival's scout (_scouted_polish): as far as the stand-in polish
+            return _scouted(result)
         polished.append(fam.name)
         return result
 
@@ -222,7 +229,7 @@ def test_a_winner_whose_renders_stay_noisier_than_the_data_is_flagged(stand_in_f
     # meant to be noisier than the data: not flagged
     for share, method, flagged in ((11.0, "bobyqa", True), (0.5 * POLISH_TARGET_SHARE, "bobyqa", False),
                                    (11.0, "response_surface", False)):
-        monkeypatch.setattr(selection, "polish_fit", lambda m, fam, result, settings=None, progress=None, s=share,
+        monkeypatch.setattr(selection, "polish_fit", lambda m, fam, result, settings=None, progress=None, target_share=None, s=share,
                             method=method: replace(result, status=dict(result.status, polish_share=s,
                                                                        polish={"method": method})))
         report = fit_families(measurement, ["hg", "vmf"])
@@ -284,7 +291,9 @@ def test_a_rival_of_the_other_forward_kind_the_winners_polish_could_have_beaten_
     def fit_family(measurement, fam, settings=None, progress=None, polish=True, start=None):
         return _fake_result(fam.name, table[fam.name][0], 1.0)
 
-    def polish_fit(measurement, fam, result, settings=None, progress=None):
+    def polish_fit(measurement, fam, result, settings=None, progress=None, target_share=None):
+        if target_share is not None:  # a rival's scout (_scouted_polish): as far as the stand-in polish
+            return _scouted(replace(result, log_likelihood=table[fam.name][1]))
         polished.append(fam.name)
         return replace(result, log_likelihood=table[fam.name][1])
 
@@ -307,6 +316,39 @@ def test_a_rival_of_the_other_forward_kind_the_winners_polish_could_have_beaten_
     assert "polish_gain" not in by_name["hg+iso"]["status"] and "polish_gain" not in by_name["hg+hg"]["status"]
 
 
+@pytest.mark.parametrize("scouted, full", [(-1080.0, False), (-990.0, True)])
+def test_a_rivals_scout_decides_whether_its_full_polish_is_worth_it(monkeypatch, scouted, full):
+    # hg's polish gains 100 (-1000 -> -900), which owes vmf (-1100, 400 behind in BIC) a polish. Its
+    # scout (a quarter of the photons) reaches -1080: a gain of 20, 360 behind in BIC, beyond 2 x 2 x
+    # 20 + 2 se of reach: reported there, not polished in full. Or it reaches -990 (gain 110, 180
+    # behind, within 440): the full polish follows from the scout's end, and wins (-880)
+    calls = []
+
+    def polish_fit(measurement, fam, result, settings=None, progress=None, target_share=None):
+        calls.append((fam.name, target_share))
+        if fam.name == "hg":
+            return replace(result, log_likelihood=-900.0, status={**result.status, "polish": {"method": "bobyqa"}})
+        if target_share is not None:
+            return _scouted(replace(result, log_likelihood=scouted))
+        assert result.log_likelihood == scouted  # the full polish starts where the scout ended
+        return replace(result, log_likelihood=-880.0, status={**result.status, "polish": {"method": "bobyqa"}})
+
+    monkeypatch.setattr(selection, "fit_family", lambda measurement, fam, settings=None, progress=None, polish=True,
+                        start=None: _fake_result(fam.name, {"hg": -1000.0, "vmf": -1100.0}[fam.name], 1.0))
+    monkeypatch.setattr(selection, "polish_fit", polish_fit)
+    monkeypatch.setattr(selection, "refine_verification", lambda measurement, fam, result, factor=4: result)
+    report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), ["hg", "vmf"])
+    scout_share = selection.RIVAL_SCOUT_SHARE * selection.POLISH_TARGET_SHARE
+    assert calls == [("hg", None), ("vmf", scout_share)] + ([("vmf", None)] if full else [])
+    vmf = next(e for e in report.families if e["family"] == "vmf")
+    if full:
+        assert report.best["family"] == "vmf" and vmf["status"]["polish"]["scouted"]
+    else:
+        assert report.best["family"] == "hg" and vmf["status"]["polish"]["scout"]
+        assert vmf["log_likelihood"] == scouted and vmf["status"]["polish_gain"] == pytest.approx(20.0)
+        assert "beyond the full polish's reach" in vmf["status"]["polish"]["message"]
+
+
 def test_a_rival_is_not_polished_when_the_winners_polish_gained_nothing(stand_in_fits):
     # hg's polish (the stand-in) gains nothing: vmf, within the noise of it, is refined, not polished
     report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), ["hg", "vmf"])
@@ -325,7 +367,9 @@ def test_a_winner_the_refinement_puts_first_is_polished_even_when_its_kind_was_p
     def fit_family(measurement, fam, settings=None, progress=None, polish=True, start=None):
         return _fake_result(fam.name, table[fam.name][0], 100.0)
 
-    def polish_fit(measurement, fam, result, settings=None, progress=None):
+    def polish_fit(measurement, fam, result, settings=None, progress=None, target_share=None):
+        if target_share is not None:  # a rival's scout (_scouted_polish): as far as the stand-in polish
+            return _scouted(replace(result, log_likelihood=table[fam.name][1] if fam.name == "hg+hg" else result.log_likelihood + 5.0))
         polished.append(fam.name)
         return replace(result, log_likelihood=table[fam.name][1] if fam.name == "hg+hg" else result.log_likelihood + 5.0)
 
@@ -353,7 +397,9 @@ def test_the_simplest_family_of_the_leaders_kind_wins_when_the_data_cannot_tell_
     def fit_family(measurement, fam, settings=None, progress=None, polish=True, start=None):
         return _fake_result(fam.name, table[fam.name], 300.0)
 
-    def polish_fit(measurement, fam, result, settings=None, progress=None):
+    def polish_fit(measurement, fam, result, settings=None, progress=None, target_share=None):
+        if target_share is not None:  # a rival's scout (_scouted_polish): as far as the stand-in polish
+            return _scouted(replace(result, log_likelihood=result.log_likelihood + 10.0))
         polished.append(fam.name)
         return replace(result, log_likelihood=result.log_likelihood + 10.0)
 
@@ -405,7 +451,7 @@ def _refinement_run(monkeypatch, table) -> tuple[list[str], FitReport]:
             **result.status, "verification_photons": factor * result.status["verification_photons"]})
 
     monkeypatch.setattr(selection, "fit_family", fit_family)
-    monkeypatch.setattr(selection, "polish_fit", lambda measurement, fam, result, settings=None, progress=None: result)
+    monkeypatch.setattr(selection, "polish_fit", lambda measurement, fam, result, settings=None, progress=None, target_share=None: result)
     monkeypatch.setattr(selection, "refine_verification", refine_verification)
     return refined, fit_families(load_measurement(SAMPLES / "soap_hg.dng"), list(table))
 
@@ -511,7 +557,9 @@ def test_the_rival_polished_is_the_other_kinds_best_by_its_bics_upper_bound(monk
     gains = {"hg": 400.0, "vmf+hg": 1000.0}
     polished = []
 
-    def polish_fit(measurement, fam, result, settings=None, progress=None):
+    def polish_fit(measurement, fam, result, settings=None, progress=None, target_share=None):
+        if target_share is not None:  # a rival's scout (_scouted_polish): as far as the stand-in polish
+            return _scouted(replace(result, log_likelihood=result.log_likelihood + gains.get(fam.name, 0.0)))
         polished.append(fam.name)
         return replace(result, log_likelihood=result.log_likelihood + gains.get(fam.name, 0.0))
 
@@ -537,7 +585,9 @@ def test_the_other_kinds_most_general_family_is_its_rival_and_the_race_gains_owe
              "vmf+hg": (-60_000.0, -35_852.0, 323.0, -26_928.0), "vmf": (-116_003.0, None, 2702.0, None)}
     polished = []
 
-    def polish_fit(measurement, fam, result, settings=None, progress=None):
+    def polish_fit(measurement, fam, result, settings=None, progress=None, target_share=None):
+        if target_share is not None:  # a rival's scout (_scouted_polish): as far as the stand-in polish
+            return _scouted(replace(result, log_likelihood=table[fam.name][3]))
         polished.append(fam.name)
         return replace(result, log_likelihood=table[fam.name][3])
 
@@ -566,7 +616,7 @@ def test_a_stage_with_no_likelihood_owes_no_gain_and_no_inf_reaches_the_report(m
                         _fake_result(fam.name, table[fam.name][0], 5.0))
     monkeypatch.setattr(selection, "continue_fit", lambda measurement, fam, result, settings=None,
                         progress=None, polish=True: replace(result, log_likelihood=table[fam.name][1]))
-    monkeypatch.setattr(selection, "polish_fit", lambda measurement, fam, result, settings=None, progress=None: result)
+    monkeypatch.setattr(selection, "polish_fit", lambda measurement, fam, result, settings=None, progress=None, target_share=None: result)
     monkeypatch.setattr(selection, "refine_verification", lambda measurement, fam, result, factor=4: result)
     report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), list(table))
     by_name = {e["family"]: e for e in report.families}
