@@ -130,6 +130,7 @@ def raw_log_likelihood(data, data_variance, valid, model, model_variance=None,
 BAND_FLOOR = 1e-300
 _LOG_BAND_FLOOR = math.log(BAND_FLOOR)
 
+
 def _band_terms(band, top_band, log_model, sigma, offset, step, derivatives: bool = False):
     """log P(k_i | l_i) of every pixel (module docstring), and with ``derivatives`` its gradient
     and Hessian summed over the pixels, in (offset c, step rho).
@@ -227,6 +228,27 @@ def _profile_bands(band, top_band, log_model, sigma, initial):
     return None
 
 
+def _band_inputs(band, valid, model, model_variance=None):
+    """(bands, top band, log intensities, noise sigma of log intensity) of the used pixels (the
+    valid ones with a finite render), or None when the render is nowhere positive among them.
+
+    Empty pixels sit at 1e-3 of the dimmest positive one; sigma is ``LOG_JITTER`` with the render's
+    relative variance added (at most 4).
+    """
+    k = np.asarray(band, dtype=np.int64)
+    m = np.asarray(model, dtype=np.float64)
+    use = np.asarray(valid, bool) & np.isfinite(m)
+    positive = m[use & (m > 0)]
+    if positive.size == 0:
+        return None
+    floor = positive.min() * 1e-3
+    log_m = np.log(np.maximum(m, floor))[use]
+    rel_var = np.zeros_like(log_m) if model_variance is None else (
+        np.asarray(model_variance, dtype=np.float64)[use] / np.maximum(m[use], floor) ** 2)
+    sigma = np.sqrt(LOG_JITTER**2 + np.minimum(rel_var, 4.0))
+    return k[use], int(k.max()), log_m, sigma
+
+
 def posterised_log_likelihood(band, valid, model, model_variance=None,
                               initial: tuple[float, float] | None = None) -> LikelihoodResult:
     """Band likelihood with the band offset and step profiled out (module docstring).
@@ -243,19 +265,11 @@ def posterised_log_likelihood(band, valid, model, model_variance=None,
     initial : (offset, step), optional
         Starting point for the profiling (a previous evaluation's ``nuisance``).
     """
-    k = np.asarray(band, dtype=np.int64)
-    m = np.asarray(model, dtype=np.float64)
-    use = np.asarray(valid, bool) & np.isfinite(m)
-    positive = m[use & (m > 0)]
-    if positive.size == 0:
-        return LikelihoodResult(_IMPOSSIBLE, 0.0, math.inf, int(use.sum()), (0.0, 0.0))
-    floor = positive.min() * 1e-3
-    log_m = np.log(np.maximum(m, floor))[use]
-    rel_var = np.zeros_like(log_m) if model_variance is None else (
-        np.asarray(model_variance, dtype=np.float64)[use] / np.maximum(m[use], floor) ** 2)
-    sigma = np.sqrt(LOG_JITTER**2 + np.minimum(rel_var, 4.0))
-    kk = k[use]
-    top = int(k.max())
+    inputs = _band_inputs(band, valid, model, model_variance)
+    if inputs is None:
+        n = int((np.asarray(valid, bool) & np.isfinite(np.asarray(model, dtype=np.float64))).sum())
+        return LikelihoodResult(_IMPOSSIBLE, 0.0, math.inf, n, (0.0, 0.0))
+    kk, top, log_m, sigma = inputs
     if initial is None:
         # the brightest and the darkest bands bracket the log range of the model
         hi = np.percentile(log_m[kk == top], 50) if np.any(kk == top) else log_m.max()
@@ -281,7 +295,7 @@ def posterised_log_likelihood(band, valid, model, model_variance=None,
             offset, step, log_l = float(res.x[0]), float(math.exp(res.x[1])), -float(res.fun)
     if not math.isfinite(log_l):
         log_l = _IMPOSSIBLE
-    return LikelihoodResult(log_l, math.exp(-offset), -2.0 * log_l, int(use.sum()), (offset, step))
+    return LikelihoodResult(log_l, math.exp(-offset), -2.0 * log_l, int(kk.size), (offset, step))
 
 
 #: Block sizes (pixels) over which :func:`residual_correlation` compares residual sums with the noise.

@@ -429,8 +429,7 @@ def _scouted_polish(measurement, fam, result, winner: dict, settings, n_pixels: 
         return polish_fit(measurement, fam, result, settings, progress=progress)
     gained = scout.log_likelihood - before
     gained = gained if math.isfinite(gained) else 0.0
-    k_rival, k_winner = fam.dimension + 1, len(winner["parameters"]) + 1
-    behind_bic = 2.0 * (winner["log_likelihood"] - scout.log_likelihood) + (k_rival - k_winner) * math.log(max(n_pixels, 2))
+    behind_bic = _bic(scout.log_likelihood, fam, n_pixels) - winner["bic"]
     reach = RACE_GAIN_FACTOR * 2.0 * max(gained, 0.0) + 2.0 * _delta_bic_stderr(
         scout.log_likelihood_stderr, winner["log_likelihood_stderr"])
     if behind_bic > reach:
@@ -624,8 +623,7 @@ def _ranked(results: dict, families: dict, n_pixels: int) -> list[dict]:
     entries = []
     for name, result in _nested_floor(results, families).items():
         fam = families[name]
-        k = fam.dimension + 1
-        bic = -2.0 * result.log_likelihood + k * math.log(max(n_pixels, 2))
+        bic = _bic(result.log_likelihood, fam, n_pixels)
         entry = asdict(result)
         entry.update(bic=bic, evidence=-0.5 * bic, has_vmf_forward_lobe=fam.has_vmf_forward_lobe)
         entries.append(entry)
@@ -637,6 +635,11 @@ def _ranked(results: dict, families: dict, n_pixels: int) -> list[dict]:
         e["delta_bic_stderr"] = 0.0 if same else _delta_bic_stderr(e["log_likelihood_stderr"],
                                                                    entries[0]["log_likelihood_stderr"])
     return entries
+
+
+def _bic(log_likelihood: float, fam: Family, n_pixels: int) -> float:
+    """BIC of a fit of ``fam`` over ``n_pixels``: -2 log L + k log n, k its parameters and the scale."""
+    return -2.0 * log_likelihood + (fam.dimension + 1) * math.log(max(n_pixels, 2))
 
 
 def _bic_upper_bound(entry: dict) -> float:

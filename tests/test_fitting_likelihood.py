@@ -67,13 +67,10 @@ def _noisy_bands(rng, width=9.0, noise=0.08):
 def test_band_likelihood_derivatives_match_finite_differences(rng):
     # the gradient and Hessian Newton's profile uses, against central differences of the summed
     # log P (steps 1e-4 in log-intensity units: truncation ~1e-8, rounding ~1e-9 relative)
-    from fitting.likelihood import LOG_JITTER, _band_terms
+    from fitting.likelihood import _band_inputs, _band_terms
 
     band, render, variance = _noisy_bands(rng)
-    floor = render[render > 0].min() * 1e-3
-    log_m = np.log(np.maximum(render, floor)).ravel()
-    sigma = np.sqrt(LOG_JITTER**2 + np.minimum(variance.ravel() / np.maximum(render.ravel(), floor) ** 2, 4.0))
-    k = band.ravel()
+    k, _, log_m, sigma = _band_inputs(band, np.ones(band.shape, bool), render, variance)
     theta = np.array([math.log(1e-3) + 0.3, 0.55])
 
     def total(t):
@@ -99,12 +96,10 @@ def test_band_profile_is_the_maximum_nelder_mead_and_a_grid_find(rng):
     result = posterised_log_likelihood(band, np.ones(band.shape, bool), render, variance)
     offset, step = result.nuisance
     valid = np.ones(band.shape, bool)
-    floor = render[render > 0].min() * 1e-3
-    log_m = np.log(np.maximum(render, floor)).ravel()
-    sigma = np.sqrt(likelihood.LOG_JITTER**2 + np.minimum(variance.ravel() / np.maximum(render.ravel(), floor) ** 2, 4.0))
+    k, top, log_m, sigma = likelihood._band_inputs(band, valid, render, variance)
 
     def negative(p):
-        return -float(np.sum(likelihood._band_terms(band.ravel(), 7, log_m, sigma, p[0], math.exp(p[1]))))
+        return -float(np.sum(likelihood._band_terms(k, top, log_m, sigma, p[0], math.exp(p[1]))))
 
     searched = optimize.minimize(negative, [offset + 0.05, math.log(step) - 0.05], method="Nelder-Mead",
                                  options={"xatol": 1e-9, "fatol": 1e-9, "maxiter": 4000})
