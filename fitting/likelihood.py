@@ -40,6 +40,13 @@ step rho are profiled out numerically: Newton's method with the analytic
 gradient and Hessian (log P is jointly concave in (c, rho)); Nelder-Mead in
 (c, log rho) too where many pixels sit at the band floor (``BAND_FLOOR``:
 there the surface has several maxima) or Newton does not converge.
+
+The render the bands are compared with is smoothed first (:func:`band_render`): log P
+is nonlinear in the render, so a noisy render's log P is biased, and so is the fit
+(the posterised soap sample, truth hg:0.5: the band likelihood's maximum over g at
+g 0.42-0.47 for renders of 60k-480k photons, 0.49-0.50 at 2M). The glow is smooth on
+the grid's scale, so a Gaussian of one cell costs little resolution and divides the
+render's per-cell variance by ~10 (:data:`BAND_SMOOTHING_CELLS`).
 """
 
 from __future__ import annotations
@@ -48,13 +55,23 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import optimize, special
+from scipy import ndimage, optimize, special
 
 __all__ = ["LikelihoodResult", "raw_log_likelihood", "posterised_log_likelihood", "LOG_JITTER",
+           "BAND_SMOOTHING_CELLS", "band_render",
            "ResidualCorrelation", "residual_correlation", "CORRELATION_BLOCKS_PX"]
 
 #: Noise of log intensity at a band boundary beyond the render's (camera noise, quantisation).
 LOG_JITTER = 0.05
+
+#: Standard deviation (grid cells) of the Gaussian that smooths a render before the band likelihood
+#: (:func:`band_render`). Measured on the posterised soap sample (truth hg:0.5, 192 x 192 cells),
+#: vertices of least-squares parabolas of log L over g in [0.44, 0.56] (13 renders, one seed each),
+#: means of 3 seeds at 480k photons: unsmoothed 0.471 (sd 0.020), 1 cell 0.497 (0.013), 1.5 cells
+#: 0.506 (0.010), 2.5 cells 0.522 (0.013): the noise's bias goes, the smoothing's own grows as its
+#: variance (at one cell ~0.004 by that scaling). One cell also kept the peak at the truth for the
+#: sharp wax sample (vmf:10, 2M photons, kappa 7-13 in steps of 1.5).
+BAND_SMOOTHING_CELLS = 1.0
 
 
 @dataclass(frozen=True)
@@ -247,6 +264,45 @@ def _band_inputs(band, valid, model, model_variance=None):
         np.asarray(model_variance, dtype=np.float64)[use] / np.maximum(m[use], floor) ** 2)
     sigma = np.sqrt(LOG_JITTER**2 + np.minimum(rel_var, 4.0))
     return k[use], int(k.max()), log_m, sigma
+
+
+def band_render(image, batches=None, variance=None, smoothing_cells: float = BAND_SMOOTHING_CELLS):
+    """A render as the band likelihood compares it with the bands: (image, variance) smoothed.
+
+    The image is filtered by a Gaussian of ``smoothing_cells`` (``scipy.ndimage.gaussian_filter``,
+    reflected edges). Its variance is that of the mean of the smoothed ``batches`` (shape (B, rows,
+    cols): independent estimates, so the neighbouring cells' correlated errors are counted), or
+    without them ``variance`` filtered with the kernel squared (exact for independent cells).
+
+    Parameters
+    ----------
+    image : ndarray
+        The render on the measurement's grid.
+    batches : ndarray, optional
+        Its independent batch images on the grid.
+    variance : ndarray, optional
+        Its per-cell variance, used without ``batches``.
+    smoothing_cells : float
+        The Gaussian's standard deviation; 0 returns the inputs (the variance from the batches
+        when given).
+    """
+    image = np.asarray(image, dtype=np.float64)
+    if batches is not None:
+        batches = np.asarray(batches, dtype=np.float64)
+        if smoothing_cells > 0:
+            batches = ndimage.gaussian_filter(batches, (0, smoothing_cells, smoothing_cells))
+        smoothed = ndimage.gaussian_filter(image, smoothing_cells) if smoothing_cells > 0 else image
+        return smoothed, batches.var(axis=0, ddof=1) / batches.shape[0]
+    if smoothing_cells <= 0:
+        return image, (None if variance is None else np.asarray(variance, dtype=np.float64))
+    smoothed = ndimage.gaussian_filter(image, smoothing_cells)
+    if variance is None:
+        return smoothed, None
+    radius = int(math.ceil(4 * smoothing_cells))
+    impulse = np.zeros((2 * radius + 1,) * 2)
+    impulse[radius, radius] = 1.0
+    kernel = ndimage.gaussian_filter(impulse, smoothing_cells)
+    return smoothed, ndimage.convolve(np.asarray(variance, dtype=np.float64), kernel**2, mode="reflect")
 
 
 def posterised_log_likelihood(band, valid, model, model_variance=None,

@@ -41,7 +41,12 @@ three stages with a growing photon budget:
    box of renders at the local stage's photons, a fresh seed per round, until
    the surface's maximum is inside its box. Such a fit's weakly determined
    direction is a ridge across the axes (wax_mix: mostly the backward lobe's
-   g), along which BOBYQA's small steps stop on the renders' noise;
+   g), along which BOBYQA's small steps stop on the renders' noise.
+   Posterised data are polished by coordinate-wise parabolas
+   (``fitting.parabola_polish``, :func:`band_polish_photons`) when the Monte Carlo error of
+   the band log-likelihood at the local optimum exceeds the data's own spread of log L: the
+   bands locate the glow's contours to ``LOG_JITTER``, far more sharply than the local
+   stage's renders do;
 4. **verification**: a fresh render (new seed) with ``VERIFY_PHOTONS_FACTOR``
    x the photons at the optimum (:func:`verify_fit`); its log-likelihood,
    with the data's variance alone as weights, is the one reported, with its
@@ -80,14 +85,15 @@ from acquisition.measurement import Measurement
 from renderer.phase.families import Family
 from renderer.phase.families import family as family_by_name
 from fitting.entry_point import MIN_SIGMA_PX, profile_entry_shift
-from fitting.likelihood import LikelihoodResult, posterised_log_likelihood, raw_log_likelihood
+from fitting.likelihood import LikelihoodResult, band_render, posterised_log_likelihood, raw_log_likelihood
+from fitting.parabola_polish import parabola_polish, parabola_steps
 from renderer.phase import describe
 from renderer.slab_scene import Medium, SlabScene
 from renderer.slab_tracer import TracerSettings, render_slab
 
 __all__ = ["FitResult", "FitSettings", "fit_family", "global_fit", "continue_fit", "ForwardModel", "verify_fit",
            "refine_verification", "polish_fit", "nested_start", "screen_and_race", "screened", "response_surface_polish",
-           "surface_design_points", "VERIFY_PHOTONS_FACTOR",
+           "surface_design_points", "band_polish_photons", "BAND_POLISH_STDERR", "VERIFY_PHOTONS_FACTOR",
            "VERIFY_SEED_OFFSET", "verify_quietly", "VERIFY_STDERR_FACTOR", "VERIFY_MAX_PHOTONS_FACTOR"]
 
 _NLOPT_MESSAGES = {
@@ -151,7 +157,9 @@ class FitResult:
         Per stage (``global``, ``local``, ``polish`` when it ran): NLopt's return code and
         message and the stage's photons; ``polish_share`` (the render's variance over the
         data's at the local optimum, :meth:`ForwardModel.render_noise_share`, after any
-        polish), ``verification_photons`` and ``verification_seed``; ``entry_shift`` (grid
+        polish; RAW data), ``polish_stderr`` (the band log-likelihood's Monte Carlo error at the
+        local optimum, :func:`band_polish_photons`; posterised data), ``verification_photons``
+        and ``verification_seed``; ``entry_shift`` (grid
         pixels dx, dy: the verification's profiled move of a measured entry point,
         ``fitting.entry_point``) when the entry point was measured from the photo.
     seconds : float
@@ -221,6 +229,20 @@ POLISH_TARGET_SHARE = 2.0
 POLISH_MARGIN = 1.25
 POLISH_PROBES = 2
 POLISH_MAX_PHOTONS_FACTOR = 256
+#: The polish of a posterised fit (:func:`band_polish_photons`): when the jackknife error of the
+#: band log-likelihood at the local optimum (:meth:`ForwardModel.log_likelihood_stderr`) exceeds
+#: ``BAND_POLISH_STDERR`` x sqrt(n / 2), sqrt(n / 2) being the data's own sampling spread of log L
+#: over n cells, the fit is polished by coordinate-wise parabolas (``fitting.parabola_polish``) at
+#: the photons that bring that error there (it falls as 1 / sqrt(photons)), on the polish's seed.
+#: The band likelihood of one render is jagged (jumps of ~200 between g 0.01 apart at 480k photons
+#: on the soap sample), so a one-seed optimum is off by the renders' noise. Measured at the default
+#: budget (60k-photon local stage; errors there 360-1,740), the posterised samples' local optima
+#: and polished fits: with a factor of 1 (a target of 136 on 36,864 cells) soap_hg (hg:0.5)
+#: C-bar -0.032 -> -0.007 or -0.042 (420k photons, 14 renders, two polish seeds), soap_vmf (vmf:2)
+#: -0.044 -> -0.0015 or -0.020 (780k); with 0.5 soap_hg -> +0.0013, -0.0074, -0.0095 (1.68M, three
+#: seeds, 52-61 s). BOBYQA at such photons stopped on the jumps (g 0.44-0.47 from 0.41-0.45,
+#: session 20, before the smoothing of ``fitting.likelihood.band_render``).
+BAND_POLISH_STDERR = 0.5
 #: The polish's renders: at most this many times BOBYQA's interpolation set (2 d + 1 points for d
 #: parameters), and at most ``FitSettings.local_evaluations``. It starts within the render noise's
 #: displacement of the data's optimum, and its renders cost 8-160x the local stage's: measured from
@@ -379,8 +401,11 @@ class ForwardModel:
         values = []
         for k in range(len(cells)):
             rest = np.delete(cells, k, axis=0)
-            variance = rest.var(axis=0, ddof=1) / rest.shape[0]
-            values.append(self._likelihood(rest.mean(axis=0), variance).log_likelihood)
+            if m.kind == "raw":
+                image, variance = rest.mean(axis=0), rest.var(axis=0, ddof=1) / rest.shape[0]
+            else:
+                image, variance = band_render(rest.mean(axis=0), rest)
+            values.append(self._likelihood(image, variance).log_likelihood)
         values = np.array(values)
         if np.any(values <= -1e299):
             return 0.0
@@ -398,7 +423,7 @@ class ForwardModel:
         """
         render = self.render(values, photons, seed)
         m = self.measurement
-        image, variance = m.cells_from_render(render.radiance, render.stderr**2, render.batch_radiance)
+        image, variance = self.cells(render)
         extra = None
         if m.kind == "raw" and weighted:
             if self._weights is None:
@@ -427,6 +452,19 @@ class ForwardModel:
         self.renders += 1
         self._last = (values.copy(), int(photons), int(seed), render)
         return render
+
+    def cells(self, render) -> tuple[np.ndarray, np.ndarray | None]:
+        """A render on the measurement's grid as its likelihood compares it: (image, variance).
+
+        ``Measurement.cells_from_render``; for posterised data then smoothed
+        (``fitting.likelihood.band_render``, the variance from the smoothed batches).
+        """
+        m = self.measurement
+        image, variance = m.cells_from_render(render.radiance, render.stderr**2, render.batch_radiance)
+        if m.kind == "raw":
+            return image, variance
+        batches = None if render.batch_radiance is None else m.batch_cells(render.batch_radiance)
+        return band_render(image, batches, variance)
 
     def _likelihood(self, image, variance, weight_variance=None) -> LikelihoodResult:
         """The measurement's likelihood (RAW or posterised) of a render sampled on its grid."""
@@ -704,6 +742,9 @@ def _polish(model: ForwardModel, result: FitResult, settings: FitSettings, progr
     values = np.array([result.parameters[n] for n in family.names])
     photons = int(result.status.get("local", {}).get("photons") or LOCAL_PHOTONS_FACTOR * settings.photons)
     like, render = model.score(values, photons, settings.seed, weighted=False)
+    if model.measurement.kind != "raw":
+        return _band_polish(model, result, settings, photons, model.log_likelihood_stderr(render), renders,
+                            progress, target_share)
     share = model.render_noise_share(render, like.scale)
     status = dict(result.status, polish_share=share)
     quiet = max(POLISH_NOISE_SHARE, target_share)
@@ -729,6 +770,58 @@ def _polish(model: ForwardModel, result: FitResult, settings: FitSettings, progr
                       status, progress)
     status["polish"]["method"] = "bobyqa"
     return _moved(result, family, x, model.renders - renders, bool(result.success and code > 0), status)
+
+
+def band_polish_photons(photons: int, stderr: float, n_cells: int, step: int, cap: int,
+                        target_share: float = POLISH_TARGET_SHARE) -> int | None:
+    """The photons of a posterised fit's polish, from the band log-likelihood's Monte Carlo error
+    ``stderr`` at ``photons``; None when it is within the target already.
+
+    The target is ``BAND_POLISH_STDERR`` x sqrt(n / 2) for ``n_cells`` valid cells, times
+    sqrt(``target_share`` / ``POLISH_TARGET_SHARE``) (a rival's scout polishes at a larger share:
+    fewer photons, as for RAW data). The error falls as 1 / sqrt(photons): ``photons`` x
+    (stderr / target)^2, rounded up to a multiple of ``step``, at least ``photons`` + ``step``, at
+    most ``cap``.
+    """
+    target = BAND_POLISH_STDERR * math.sqrt(max(n_cells, 1) / 2.0) * math.sqrt(target_share / POLISH_TARGET_SHARE)
+    if not stderr > target:
+        return None
+    wanted = photons * (stderr / target) ** 2
+    return int(min(cap, max(photons + step, step * math.ceil(wanted / step))))
+
+
+def _band_polish(model: ForwardModel, result: FitResult, settings: FitSettings, photons: int, stderr: float,
+                 renders: int, progress=None, target_share: float = POLISH_TARGET_SHARE) -> FitResult:
+    """Stage 3 for posterised data (module docstring): coordinate-wise parabolas
+    (``fitting.parabola_polish``) at :func:`band_polish_photons`, unless the local optimum's render
+    (``photons``, band log-likelihood error ``stderr``) is quiet enough already. ``renders``: the
+    model's render count before that render."""
+    family = model.family
+    status = dict(result.status, polish_stderr=float(stderr))
+    cap = POLISH_MAX_PHOTONS_FACTOR * settings.photons
+    polish = band_polish_photons(photons, stderr, int(model.measurement.valid.sum()), settings.photons, cap,
+                                 target_share)
+    if polish is None:
+        return replace(result, status=status, nfev=result.nfev + model.renders - renders)
+    seed = settings.seed + POLISH_SEED_OFFSET
+    best = {"value": -math.inf}
+
+    def log_l(unit) -> float:
+        values = family.from_unit(unit)
+        if not family.feasible(values):
+            return -1e300
+        value = model.score(values, polish, seed, weighted=False)[0].log_likelihood
+        best["value"] = max(best["value"], value)
+        if progress is not None:
+            progress({"stage": "polish", "nfev": model.renders, "best_log_likelihood": best["value"]})
+        return value
+
+    start = np.clip(family.to_unit([result.parameters[n] for n in family.names]), 1e-6, 1 - 1e-6)
+    x = parabola_polish(log_l, start, parabola_steps(family, start),
+                        feasible=lambda unit: family.feasible(family.from_unit(unit)))
+    status["polish"] = {"code": int(nlopt.SUCCESS), "message": "coordinate-wise parabolas", "method": "parabolas",
+                        "photons": int(polish)}
+    return _moved(result, family, x, model.renders - renders, result.success, status)
 
 
 def _moved(result: FitResult, family: Family, unit, renders: int, success: bool, status: dict) -> FitResult:

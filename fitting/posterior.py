@@ -14,7 +14,7 @@ family's log-likelihood around the optimum):
    steps. The optimum is therefore found in each of ``MC_REALISATIONS``
    independent render realisations (seeds; realisation 0 is the design's)
    by a coordinate-wise polish with least-squares parabolas through
-   symmetric stencils (``_profile_optimum``: ``PROFILE_POINTS`` renders over
+   symmetric stencils (``fitting.parabola_polish``: ``PROFILE_POINTS`` renders over
    +-``PROFILE_STEP`` in the coordinate and in C-bar, halving at a vertex,
    widening while monotone, ``PROFILE_ITERATIONS`` passes) in the sampler's
    coordinates (chosen first: step 1), the first from the fit's optimum
@@ -116,6 +116,8 @@ from renderer.phase.families import Family
 from fitting.entry_point import bilinear_shift
 from fitting.likelihood import ResidualCorrelation, residual_correlation
 from fitting.optimise import FitResult, FitSettings, ForwardModel, surface_design_points
+from fitting.parabola_polish import (PROFILE_ITERATIONS, PROFILE_POINTS, PROFILE_STEP, parabola_polish,
+                                     parabola_steps)
 
 __all__ = ["Posterior", "sample_posterior", "BOX_LOG_L_DROP", "BOX_POSTERIOR_DROP"]
 
@@ -135,98 +137,11 @@ MC_REALISATIONS = 5
 #: about the first optimum.
 REALISATION_START_SPREAD = 0.02
 
-#: The coordinate-wise parabola polish of each realisation's optimum (``_profile_optimum``):
-#: initial half-width (unit box), passes over the axes, renders per parabola. The half-width of
-#: an axis is PROFILE_STEP in C-bar or less (``_profile_steps``): the unit box is uniform in g but
-#: log-uniform in kappa, where 0.025 spans kappa 1.64-2.44 about 2 (C-bar +-0.07), and a parabola
-#: over so skewed a stretch put its vertex off (soap vmf:2 posteriors +0.0015..0.0024 in C-bar,
-#: every single-vMF truth missed by the 95 % interval; the likelihood's own vertices at 480k and
-#: 1.92M photons are within 0.0006 of the truth).
-PROFILE_STEP = 0.025
-PROFILE_STEP_MIN = 0.002
-#: The half-width doubles while a stencil's end is its best point, up to this (a start far along
-#: a degenerate family's ridge: soap_hg's hg+iso fit stopped at w 0.72 with the ridge's top at
-#: w 0.9-1, and three passes at +-0.025 climbed to 0.79-0.87 only).
-PROFILE_STEP_MAX = 0.2
-PROFILE_ITERATIONS = 3
-#: 4 renders per parabola, not 5: a least-squares parabola's vertex over 4 evenly spaced points has
-#: 6 % more noise than over 5 (for independent noise: sum t^2 = 2.22 against 2.5 on [-1, 1]), at
-#: 4/5 of the renders; with 5 points the polishes were most of a posterior's renders (5 x 45 of 312
-#: for a two-lobe mixture, 5 x 15 of ~88 for one lobe), and the realisations' scatter is measured,
-#: so that noise is in the intervals (coverage at 4c94632: 10 of 10 for C-bar and for D_C).
-PROFILE_POINTS = 4
-
 #: Photons of a posterior design render, in units of ``FitSettings.photons``.
 DESIGN_PHOTONS_FACTOR = 16
 
 #: The render whose residuals measure their correlation has this many times the design's photons.
 CORRELATION_PHOTONS_FACTOR = 4
-
-
-def _profile_steps(family: Family, x, coords: "_Coordinates | None" = None) -> np.ndarray:
-    """Per-axis half-widths of the parabola polish at ``x`` (in ``coords``, default the unit box):
-    at most ``PROFILE_STEP`` in the coordinate and in C-bar (by a central difference of C-bar
-    along the axis), at least ``PROFILE_STEP_MIN``."""
-    coords = coords or _unit_coordinates(family)
-    x = np.asarray(x, dtype=float)
-    steps = np.full(len(x), PROFILE_STEP)
-    h = 1e-4
-    for i in range(len(x)):
-        lo, hi = x.copy(), x.copy()
-        lo[i], hi[i] = max(x[i] - h, coords.lo[i]), min(x[i] + h, coords.hi[i])
-        c_lo, c_hi = family.appearance_from_unit(coords.to_unit(np.array([lo, hi])))[:, 0]
-        slope = abs(c_hi - c_lo) / max(hi[i] - lo[i], 1e-12)
-        if not math.isfinite(slope):  # no phase function at a side: keep the default
-            continue
-        if slope > 1.0:  # C-bar moves faster than the unit coordinate: narrow the stencil
-            steps[i] = max(PROFILE_STEP / slope, PROFILE_STEP_MIN)
-    return steps
-
-
-def _profile_optimum(log_l, x0, step, iterations: int, points: int, lo=1e-6, hi=1 - 1e-6,
-                     feasible: Callable[[np.ndarray], bool] | None = None) -> np.ndarray:
-    """Coordinate-wise polish of a maximum of ``log_l`` by symmetric least-squares parabolas.
-
-    Along each axis in turn: ``points`` renders evenly over +-``step`` about the
-    current point, a least-squares parabola through them, and a move to its
-    vertex when it is a maximum within the stencil (then the step halves), else
-    to the best stencil point (and the step doubles, up to ``PROFILE_STEP_MAX``,
-    when the values are monotone across the stencil: the maximum is further
-    on). The log-likelihood of one render realisation is only piecewise smooth
-    and, near g = 0.9, strongly skewed: a parabola through a symmetric stencil
-    averages over its steps, where a local optimiser stops on them or a wide
-    response surface is pulled by the skew. A vertex where ``feasible`` says
-    there is no phase function is not moved to.
-    """
-    x = np.array(x0, dtype=float)
-    step = np.array(step, dtype=float)
-    lo, hi = np.broadcast_to(lo, x.shape), np.broadcast_to(hi, x.shape)
-    offsets = np.linspace(-1.0, 1.0, points)
-    for _ in range(iterations):
-        for i in range(len(x)):
-            trial = np.repeat(x[None, :], points, axis=0)
-            trial[:, i] = np.clip(x[i] + offsets * step[i], lo[i], hi[i])
-            t = trial[:, i] - x[i]
-            y = np.array([log_l(p) for p in trial])
-            ok = y > -1e299
-            if ok.sum() < 3:
-                continue
-            c = np.polyfit(t[ok], y[ok], 2)
-            vertex = x.copy()
-            if c[0] < 0:
-                vertex[i] = float(np.clip(x[i] - c[1] / (2 * c[0]), lo[i], hi[i]))
-            if c[0] < 0 and abs(-c[1] / (2 * c[0])) <= step[i] and (feasible is None or feasible(vertex)):
-                x = vertex
-                step[i] *= 0.5
-            else:
-                best = int(np.argmax(np.where(ok, y, -np.inf)))
-                x[i] = float(trial[best, i])
-                rising = np.diff(y[ok]) > 0
-                if (rising.all() or not rising.any()) and lo[i] < x[i] < hi[i]:
-                    # still climbing (monotone across the stencil, not render noise about a maximum):
-                    # the next stencil is twice as wide, so a start far along a ridge reaches its top
-                    step[i] = min(2.0 * step[i], PROFILE_STEP_MAX)
-    return x
 
 
 def _forward_model_error(optima) -> tuple[np.ndarray, np.ndarray]:
@@ -544,8 +459,8 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
         return not np.isnan(to_unit(z)[0])
 
     first = coords.from_unit(x0)
-    steps = _profile_steps(family, first, coords)
-    optima = [_profile_optimum(log_l_z, first, steps, PROFILE_ITERATIONS, PROFILE_POINTS, z_lo, z_hi, feasible)]
+    steps = parabola_steps(family, first, coords.to_unit, coords.lo, coords.hi)
+    optima = [parabola_polish(log_l_z, first, steps, PROFILE_ITERATIONS, PROFILE_POINTS, z_lo, z_hi, feasible)]
     rng = np.random.default_rng(seed)
     for k, seed_k in enumerate(seeds[1:], start=1):
         if progress is not None:
@@ -556,7 +471,7 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
         start = np.clip(optima[0] + spread * rng.normal(size=dim), z_lo, z_hi)
         if not feasible(start):  # off the family (past a bound of the forward lobe): mirrored
             start = np.clip(2.0 * optima[0] - start, z_lo, z_hi)
-        optimum = _profile_optimum(lambda x, s=seed_k: log_l_z(x, s), start if feasible(start) else optima[0],
+        optimum = parabola_polish(lambda x, s=seed_k: log_l_z(x, s), start if feasible(start) else optima[0],
                                    steps, PROFILE_ITERATIONS, PROFILE_POINTS, z_lo, z_hi, feasible)
         optima.append(optimum if feasible(optimum) else optima[0])
     optima_z = np.array(optima)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import pytest
@@ -134,3 +135,32 @@ def test_the_render_noise_share_survives_a_spike_on_a_masked_pixel():
     assert not (measurement.valid & (image > 0.05 * image.max())).any()  # the premise: no valid pixel that bright
     assert share > POLISH_NOISE_SHARE
     assert model.render_noise_share(spiked, like.scale) > POLISH_NOISE_SHARE  # still far noisier than the data
+
+
+@pytest.mark.parametrize("stderr,expected", [(359.0, 1_680_000), (60.0, None), (1_740.0, 7_680_000),
+                                             (100.0, 150_000)])
+def test_a_posterised_polish_asks_for_the_photons_that_quiet_its_band_likelihood(stderr, expected):
+    # the band log-likelihood's Monte Carlo error falls as 1 / sqrt(photons): 60k x (stderr /
+    # target)^2 with a target of BAND_POLISH_STDERR x sqrt(n / 2) (n = 36,864 cells: 0.5 x 135.8),
+    # rounded up to a multiple of 30k, more than the photons it was measured at, at most the cap;
+    # none when the error is within the target
+    from fitting.optimise import BAND_POLISH_STDERR, band_polish_photons
+
+    got = band_polish_photons(60_000, stderr, 36_864, 30_000, 7_680_000)
+    assert got == expected
+    if got is not None and got < 7_680_000:
+        target = BAND_POLISH_STDERR * math.sqrt(36_864 / 2)
+        assert stderr * math.sqrt(60_000 / got) <= target + 1e-9
+
+
+@pytest.mark.slow
+def test_a_posterised_fit_meets_the_issues_accuracy():
+    # the posterised soap sample (truth hg:0.5), default budget: the band likelihood's render is
+    # smoothed (fitting.likelihood.band_render) and the fit polished by parabolas at the photons its
+    # band log-likelihood's error asks for (1.68M). Measured: g 0.5013, 0.4926, 0.4905 with the polish
+    # on three seeds (52-61 s); before (no smoothing, no polish) 0.414-0.450. Tolerance: issue 5's
+    # 0.02 on C-bar (= g) and 0.05 on D_C.
+    fit = fit_family(load_measurement(SAMPLES / "soap_hg.png"), family("hg"), FitSettings())
+    assert fit.status["polish"]["method"] == "parabolas"
+    assert abs(fit.mean_cosine - 0.5) <= 0.02
+    assert abs(fit.D_C - math.sqrt(2.0)) <= 0.05

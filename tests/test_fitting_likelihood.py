@@ -240,3 +240,24 @@ def test_the_render_noise_is_not_counted_as_the_datas(rng):
     result = residual_correlation(data, truth, np.ones(truth.shape, bool), batches.mean(axis=0), 1.0, batches)
     assert result.inflation < 1.0 + 3 * max(result.stderrs.values())
     assert result.ratios[4] == pytest.approx(1.0, abs=3 * result.stderrs[4])
+
+
+def test_band_render_keeps_a_uniform_render_and_counts_the_smoothed_batches_variance(rng):
+    # the band likelihood's render (fitting.likelihood.band_render): a Gaussian smoothing keeps a
+    # uniform image (reflected edges); the variance of the smoothed batches' mean, for independent
+    # cells, against the second estimator, the per-cell variance filtered with the kernel squared
+    # (sum of squared weights of a 1-cell Gaussian: 1 / (4 pi) = 0.080). 64 batches: the batch
+    # variance's relative error is sqrt(2 / 63) = 18 % per cell, ~0.2 % over the 4,096 cells' median.
+    from fitting.likelihood import band_render
+
+    flat, _ = band_render(np.full((32, 32), 3.0), variance=np.ones((32, 32)))
+    np.testing.assert_allclose(flat, 3.0, rtol=1e-12)
+    batches = 5.0 + rng.normal(size=(64, 64, 64))
+    image, variance = band_render(batches.mean(axis=0), batches)
+    _, analytic = band_render(batches.mean(axis=0), variance=np.full((64, 64), 1.0 / 64))
+    inner = (slice(8, -8), slice(8, -8))  # away from the edges, where the reflection correlates cells
+    assert np.median(variance[inner]) == pytest.approx(np.median(analytic[inner]), rel=0.03)
+    assert np.median(analytic[inner]) * 64 == pytest.approx(1.0 / (4 * math.pi), rel=0.03)
+    unsmoothed, raw_variance = band_render(batches.mean(axis=0), batches, smoothing_cells=0.0)
+    np.testing.assert_allclose(unsmoothed, batches.mean(axis=0))
+    assert np.median(raw_variance) * 64 == pytest.approx(1.0, rel=0.03)

@@ -69,7 +69,7 @@ def test_posterior_forward_model_error_matches_the_scatter_of_independent_render
 
 
 def test_profile_polish_finds_the_maximum_of_a_skewed_stepped_function():
-    from fitting.posterior import _profile_optimum
+    from fitting.parabola_polish import parabola_polish
 
     # a skewed peak at 0.4 (cubic term) with steps of a few per cent of the drop across the
     # stencil on top (one render realisation's log-likelihood: a smooth trend plus flips)
@@ -77,7 +77,7 @@ def test_profile_polish_finds_the_maximum_of_a_skewed_stepped_function():
         t = x[0] - 0.4
         return -4e5 * t * t - 6e6 * t**3 + 40.0 * np.floor(x[0] * 400.0) % 3 - 2e4 * (x[1] - 0.7) ** 2
 
-    found = _profile_optimum(log_l, np.array([0.43, 0.66]), np.full(2, 0.025), 3, 5)  # starts 1-2 steps off
+    found = parabola_polish(log_l, np.array([0.43, 0.66]), np.full(2, 0.025), 3, 5)  # starts 1-2 steps off
     # the maximum stays at 0.4 (the cubic skews its sides); steps of 40 against a curvature of
     # 8e5 leave the vertex within ~0.003
     assert abs(found[0] - 0.4) < 0.004 and abs(found[1] - 0.7) < 0.01, found
@@ -87,12 +87,12 @@ def test_profile_polish_finds_the_maximum_of_a_skewed_stepped_function():
 def test_profile_stencils_span_at_most_the_profile_step_in_mean_cosine(name, values):
     # the unit box is log-uniform in kappa: 0.025 there spans kappa 1.64-2.44 about 2 (C-bar +-0.07),
     # which biased the vMF posteriors; the stencil is narrowed to PROFILE_STEP in C-bar
-    from fitting.posterior import PROFILE_STEP, _profile_steps
+    from fitting.parabola_polish import PROFILE_STEP, parabola_steps
     from renderer.phase.families import family
 
     fam = family(name)
     unit = fam.to_unit(values)
-    steps = _profile_steps(fam, unit)
+    steps = parabola_steps(fam, unit)
     assert np.all(steps <= PROFILE_STEP)
     for i, step in enumerate(steps):
         lo, hi = unit.copy(), unit.copy()
@@ -130,7 +130,7 @@ def test_the_posterior_divides_the_log_likelihood_by_a_measured_residual_correla
 
 
 def test_profile_polish_climbs_to_a_maximum_far_from_its_start():
-    from fitting.posterior import _profile_optimum
+    from fitting.parabola_polish import parabola_polish
 
     # a gentle slope along axis 1 (a degenerate family's ridge climbs slowly) to a maximum 0.16 away:
     # at a fixed +-0.025 the three passes would end 0.075 along; the widening stencil (+-0.025,
@@ -138,5 +138,5 @@ def test_profile_polish_climbs_to_a_maximum_far_from_its_start():
     def log_l(x):
         return -4e5 * (x[0] - 0.4) ** 2 - 2e3 * (x[1] - 0.86) ** 2
 
-    found = _profile_optimum(log_l, np.array([0.4, 0.7]), np.full(2, 0.025), 3, 5)
+    found = parabola_polish(log_l, np.array([0.4, 0.7]), np.full(2, 0.025), 3, 5)
     assert abs(found[1] - 0.86) < 0.01 and abs(found[0] - 0.4) < 0.002, found
