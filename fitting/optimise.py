@@ -239,8 +239,9 @@ POLISH_MAX_PHOTONS_FACTOR = 256
 #: budget (60k-photon local stage; errors there 360-1,740), the posterised samples' local optima
 #: and polished fits: with a factor of 1 (a target of 136 on 36,864 cells) soap_hg (hg:0.5)
 #: C-bar -0.032 -> -0.007 or -0.042 (420k photons, 14 renders, two polish seeds), soap_vmf (vmf:2)
-#: -0.044 -> -0.0015 or -0.020 (780k); with 0.5 soap_hg -> +0.0013, -0.0074, -0.0095 (1.68M, three
-#: seeds, 52-61 s), soap_vmf -0.0094 (3.12M, 122 s), wax_vmf (vmf:10) kappa 9.27 -> 10.009, D_C
+#: -0.044 -> -0.0015 or -0.020 (780k); with 0.5 soap_hg -> +0.0013, -0.0074, -0.0095, +0.0219 (1.68M,
+#: four runs, 48-61 s: one realisation's optimum scatters by ~0.012; the mean of two realisations,
+#: twice the time, gave -0.009, -0.020, -0.004: not kept; the posterior averages five), soap_vmf -0.0094 (3.12M, 122 s), wax_vmf (vmf:10) kappa 9.27 -> 10.009, D_C
 #: -0.077 -> +0.0009 (the 7.68M cap, 237 s). BOBYQA at such photons stopped on the jumps (g 0.44-0.47 from 0.41-0.45,
 #: session 20, before the smoothing of ``fitting.likelihood.band_render``).
 BAND_POLISH_STDERR = 0.5
