@@ -44,7 +44,8 @@ def test_forward_model_error_is_the_mean_and_scatter_of_the_realisations():
 def test_posterior_forward_model_error_matches_the_scatter_of_independent_renders():
     # one render's optimum moves with its noise realisation; the posterior's estimate of that
     # scatter (local runs in 5 realisations) is checked against a second estimator: the vertex of a
-    # least-squares parabola through a 13-point profile (+-0.02 in g), in 8 further seeds
+    # least-squares parabola through a 9-point profile (+-0.02 in g), in 6 further seeds (13 points
+    # in 8 seeds until session 21: 50 more renders for a check whose bounds are a factor of 4)
     measurement = load_measurement(SAMPLES / "soap_hg.dng")
     settings = FitSettings(photons=8_000, global_evaluations=6, local_evaluations=6)
     fit = fit_family(measurement, family("hg"), settings)
@@ -52,16 +53,17 @@ def test_posterior_forward_model_error_matches_the_scatter_of_independent_render
     assert Posterior.from_json(post.to_json()) == post  # the result type's JSON round trip
     model = ForwardModel(measurement, family("hg"))
     g0 = post.median["g"]
-    grid = g0 + np.linspace(-0.02, 0.02, 13)
+    grid = g0 + np.linspace(-0.02, 0.02, 9)
     vertices = []
-    for k in range(8):
+    for k in range(6):
         ll = [model.score([g], DESIGN_PHOTONS_FACTOR * settings.photons, 500 + k)[0].log_likelihood for g in grid]
         c = np.polyfit(grid - g0, ll, 2)
         vertices.append(g0 - c[1] / (2 * c[0]))
     empirical = float(np.std(vertices, ddof=1))
     estimated = post.forward_model_sigma["g"] * 0.98  # unit box -> g (g in [0, 0.98]; one axis: always aligned)
-    # two standard deviations from 5 and 8 draws: their ratio is within [0.25, 4] ~99 % of the
-    # time (F distribution, 4 and 7 degrees of freedom); measured 0.0032 against 0.0039. The
+    # two standard deviations from 5 and 6 draws: their ratio is within [0.25, 4] ~98 % of the
+    # time (F distribution, 4 and 5 degrees of freedom); measured 0.0032 against 0.0039 with 8
+    # seeds of 13 points, 0.0030 against 0.0027 with 6 of 9 (49 s against 75-87 s). The
     # budget and the profile's width matter: at 2k photons, with renders far noisier than the
     # sample's data, a +-0.03 profile was all render noise (one vertex at -0.05) and a +-0.01
     # one too narrow for the realisations' scatter
