@@ -86,7 +86,7 @@ from renderer.phase.families import Family
 from renderer.phase.families import family as family_by_name
 from fitting.entry_point import MIN_SIGMA_PX, profile_entry_shift
 from fitting.likelihood import LikelihoodResult, band_render, posterised_log_likelihood, raw_log_likelihood
-from fitting.parabola_polish import parabola_polish, parabola_steps
+from fitting.parabola_polish import PROFILE_STEP_MAX, parabola_polish, parabola_steps
 from renderer.phase import describe
 from renderer.slab_scene import Medium, SlabScene
 from renderer.slab_tracer import TracerSettings, render_slab
@@ -229,22 +229,37 @@ POLISH_TARGET_SHARE = 2.0
 POLISH_MARGIN = 1.25
 POLISH_PROBES = 2
 POLISH_MAX_PHOTONS_FACTOR = 256
-#: The polish of a posterised fit (:func:`band_polish_photons`): when the jackknife error of the
-#: band log-likelihood at the local optimum (:meth:`ForwardModel.log_likelihood_stderr`) exceeds
-#: ``BAND_POLISH_STDERR`` x sqrt(n / 2), sqrt(n / 2) being the data's own sampling spread of log L
-#: over n cells, the fit is polished by coordinate-wise parabolas (``fitting.parabola_polish``) at
-#: the photons that bring that error there (it falls as 1 / sqrt(photons)), on the polish's seed.
-#: The band likelihood of one render is jagged (jumps of ~200 between g 0.01 apart at 480k photons
-#: on the soap sample), so a one-seed optimum is off by the renders' noise. Measured at the default
-#: budget (60k-photon local stage; errors there 360-1,740), the posterised samples' local optima
-#: and polished fits: with a factor of 1 (a target of 136 on 36,864 cells) soap_hg (hg:0.5)
-#: C-bar -0.032 -> -0.007 or -0.042 (420k photons, 14 renders, two polish seeds), soap_vmf (vmf:2)
-#: -0.044 -> -0.0015 or -0.020 (780k); with 0.5 soap_hg -> +0.0013, -0.0074, -0.0095, +0.0219 (1.68M,
-#: four runs, 48-61 s: one realisation's optimum scatters by ~0.012; the mean of two realisations,
-#: twice the time, gave -0.009, -0.020, -0.004: not kept; the posterior averages five), soap_vmf -0.0094 (3.12M, 122 s), wax_vmf (vmf:10) kappa 9.27 -> 10.009, D_C
-#: -0.077 -> +0.0009 (the 7.68M cap, 237 s). BOBYQA at such photons stopped on the jumps (g 0.44-0.47 from 0.41-0.45,
-#: session 20, before the smoothing of ``fitting.likelihood.band_render``).
-BAND_POLISH_STDERR = 0.5
+#: The polish of a posterised fit (:func:`band_polish_photons`, :func:`_band_polish`): when the
+#: jackknife error of the band log-likelihood at the local optimum
+#: (:meth:`ForwardModel.log_likelihood_stderr`) exceeds ``BAND_POLISH_STDERR`` x sqrt(n / 2),
+#: sqrt(n / 2) being the data's own sampling spread of log L over n cells, the fit is polished by
+#: coordinate-wise parabolas (``fitting.parabola_polish``) at the photons that bring that error there
+#: (it falls as 1 / sqrt(photons)), at least ``BAND_POLISH_MIN_PHOTONS_FACTOR`` x
+#: ``FitSettings.photons``, on the polish's seed, with stencils ``BAND_POLISH_STEP_FACTOR`` x the
+#: posterior's half-widths and ``BAND_POLISH_POINTS`` renders each. The band likelihood of one
+#: render is jagged (jumps of ~200 in log L between g 0.01 apart at 480k photons on the soap
+#: sample), and over the posterior's +-0.025 stencils the curvature changes log L by less than that;
+#: over +-0.1 it dominates. The floor: below ~400k photons the renders' noise still biases the
+#: band likelihood (parabola vertices at 240k: 0.483 for the truth 0.5). Measured at the default
+#: budget (60k-photon local stage, errors there 300-1,890; C-bar errors after the polish):
+#: - this setting: soap_hg (hg:0.5) -0.018, -0.015 (480k, 31-34 s); -0.010, -0.002, -0.002, -0.002
+#:   at 420k without the floor; soap_vmf (vmf:2) -0.014, -0.001 (480k, 36 s); wax_vmf (vmf:10)
+#:   -0.0014, D_C -0.014 (the 7.68M cap, 24 renders, 348 s);
+#: - the posterior's stencils (+-0.025, 4 renders): at 0.5 x sqrt(n / 2), soap_hg +0.001, -0.007,
+#:   -0.010, +0.022 (1.68M, 48-61 s), soap_vmf -0.009 (3.12M, 122 s), wax_vmf D_C +0.0009 (the cap,
+#:   237 s); at 1 x: soap_hg -0.007, -0.042 (420k), soap_vmf -0.0015, -0.020 (780k);
+#: - +-0.06, 6 renders: soap_hg -0.015, -0.011, -0.006, +0.006 (420k, 23 s); +0.016, +0.009,
+#:   -0.006, +0.009 (870k, 45 s);
+#: - two realisations averaged (the posterior's stencils, 1.68M): -0.009, -0.020, -0.004 in twice
+#:   the time. One realisation's optimum scatters by ~0.01 whatever the photons: the posterior,
+#:   which averages five and widens by their scatter, covers the truth (soap_hg.png from the 0.482
+#:   fit: median 0.4910, 95 % [0.4560, 0.5238]).
+#: BOBYQA at such photons stopped on the jumps (g 0.44-0.47 from 0.41-0.45, session 20, before the
+#: smoothing of ``fitting.likelihood.band_render``).
+BAND_POLISH_STDERR = 1.0
+BAND_POLISH_MIN_PHOTONS_FACTOR = 16
+BAND_POLISH_STEP_FACTOR = 4.0
+BAND_POLISH_POINTS = 8
 #: The polish's renders: at most this many times BOBYQA's interpolation set (2 d + 1 points for d
 #: parameters), and at most ``FitSettings.local_evaluations``. It starts within the render noise's
 #: displacement of the data's optimum, and its renders cost 8-160x the local stage's: measured from
@@ -782,13 +797,14 @@ def band_polish_photons(photons: int, stderr: float, n_cells: int, step: int, ca
     The target is ``BAND_POLISH_STDERR`` x sqrt(n / 2) for ``n_cells`` valid cells, times
     sqrt(``target_share`` / ``POLISH_TARGET_SHARE``) (a rival's scout polishes at a larger share:
     fewer photons, as for RAW data). The error falls as 1 / sqrt(photons): ``photons`` x
-    (stderr / target)^2, rounded up to a multiple of ``step``, at least ``photons`` + ``step``, at
-    most ``cap``.
+    (stderr / target)^2, at least ``BAND_POLISH_MIN_PHOTONS_FACTOR`` x ``step`` (``step`` is
+    ``FitSettings.photons``; the floor, too, scaled by ``POLISH_TARGET_SHARE`` / ``target_share``),
+    rounded up to a multiple of ``step``, at least ``photons`` + ``step``, at most ``cap``.
     """
     target = BAND_POLISH_STDERR * math.sqrt(max(n_cells, 1) / 2.0) * math.sqrt(target_share / POLISH_TARGET_SHARE)
     if not stderr > target:
         return None
-    wanted = photons * (stderr / target) ** 2
+    wanted = max(photons * (stderr / target) ** 2, BAND_POLISH_MIN_PHOTONS_FACTOR * step * POLISH_TARGET_SHARE / target_share)
     return int(min(cap, max(photons + step, step * math.ceil(wanted / step))))
 
 
@@ -819,7 +835,8 @@ def _band_polish(model: ForwardModel, result: FitResult, settings: FitSettings, 
         return value
 
     start = np.clip(family.to_unit([result.parameters[n] for n in family.names]), 1e-6, 1 - 1e-6)
-    x = parabola_polish(log_l, start, parabola_steps(family, start),
+    steps = np.minimum(BAND_POLISH_STEP_FACTOR * parabola_steps(family, start), PROFILE_STEP_MAX)
+    x = parabola_polish(log_l, start, steps, points=BAND_POLISH_POINTS,
                         feasible=lambda unit: family.feasible(family.from_unit(unit)))
     status["polish"] = {"code": int(nlopt.SUCCESS), "message": "coordinate-wise parabolas", "method": "parabolas",
                         "photons": int(polish)}

@@ -137,33 +137,33 @@ def test_the_render_noise_share_survives_a_spike_on_a_masked_pixel():
     assert model.render_noise_share(spiked, like.scale) > POLISH_NOISE_SHARE  # still far noisier than the data
 
 
-@pytest.mark.parametrize("stderr,expected", [(359.0, 1_680_000), (60.0, None), (1_740.0, 7_680_000),
-                                             (100.0, 150_000)])
-def test_a_posterised_polish_asks_for_the_photons_that_quiet_its_band_likelihood(stderr, expected):
+@pytest.mark.parametrize("stderr,expected,share", [(359.0, 480_000, 2.0), (600.0, 1_200_000, 2.0), (100.0, None, 2.0),
+                                                   (1_740.0, 7_680_000, 2.0), (600.0, 300_000, 8.0)])
+def test_a_posterised_polish_asks_for_the_photons_that_quiet_its_band_likelihood(stderr, expected, share):
     # the band log-likelihood's Monte Carlo error falls as 1 / sqrt(photons): 60k x (stderr /
-    # target)^2 with a target of BAND_POLISH_STDERR x sqrt(n / 2) (n = 36,864 cells: 0.5 x 135.8),
-    # rounded up to a multiple of 30k, more than the photons it was measured at, at most the cap;
-    # none when the error is within the target
+    # target)^2 with a target of BAND_POLISH_STDERR x sqrt(n / 2) (n = 36,864 cells: 135.8), at least
+    # 16 x 30k (the floor where the renders' noise no longer biases the bands), rounded up to a
+    # multiple of 30k, at most the cap; none when the error is within the target. A rival's scout
+    # (share 8 = RIVAL_SCOUT_SHARE x POLISH_TARGET_SHARE) aims at twice the error: a quarter of the photons
     from fitting.optimise import BAND_POLISH_STDERR, band_polish_photons
 
-    got = band_polish_photons(60_000, stderr, 36_864, 30_000, 7_680_000)
+    got = band_polish_photons(60_000, stderr, 36_864, 30_000, 7_680_000, target_share=share)
     assert got == expected
     if got is not None and got < 7_680_000:
-        target = BAND_POLISH_STDERR * math.sqrt(36_864 / 2)
+        target = BAND_POLISH_STDERR * math.sqrt(36_864 / 2) * math.sqrt(share / 2.0)
         assert stderr * math.sqrt(60_000 / got) <= target + 1e-9
 
 
 @pytest.mark.slow
 def test_a_posterised_fit_lands_within_its_polishs_render_noise_and_its_posterior_covers_the_truth():
     # the posterised soap sample (truth hg:0.5), default budget: the band likelihood's render is
-    # smoothed (fitting.likelihood.band_render) and the fit polished by parabolas at the photons its
-    # band log-likelihood's error asks for (1.68M). Measured: g 0.5013, 0.4926, 0.4905 on three
-    # polish seeds and 0.5219 on this one (48-61 s): one realisation's optimum scatters by ~0.012
-    # (the posterior measured 0.0084 at 480k photons from 5 realisations), so the tolerance is 0.03,
-    # 2.5 of those; before (no smoothing, no polish) g 0.414-0.450. Averaging two polish
-    # realisations at 1.68M (twice the time) gave 0.491, 0.480 and 0.496: not kept. At full size the
-    # posterior (which averages 5 realisations) must cover the truth: measured median 0.4988, 95 %
-    # [0.4883, 0.5086], 77 s.
+    # smoothed (fitting.likelihood.band_render) and the fit polished by wide parabolas at the photons
+    # its band log-likelihood's error asks for (480k, the floor). Measured: g 0.482 and 0.485 on two
+    # polish seeds (31-34 s); one realisation's optimum scatters by ~0.01 whatever the polish
+    # (fitting.optimise.BAND_POLISH_STDERR's measurements, up to 0.022 off), so the tolerance is 0.03;
+    # before (no smoothing, no polish) g 0.414-0.450. At full size the posterior (which averages 5
+    # realisations and widens by their scatter) must cover the truth: measured median 0.4910, 95 %
+    # [0.4560, 0.5238] from the 0.482 fit, 77 s.
     measurement = load_measurement(SAMPLES / "soap_hg.png")
     fit = fit_family(measurement, family("hg"), FitSettings())
     assert fit.status["polish"]["method"] == "parabolas"
