@@ -423,10 +423,11 @@ def _scouted_polish(measurement, fam, result, winner: dict, settings, n_pixels: 
     photons, 24 s) gained 114 in log L and left it 737 behind the polished ``hg``.
     """
     before = result.log_likelihood
+    model = ForwardModel(measurement, fam)  # one model: the full polish reuses the scout's probe render
     scout = polish_fit(measurement, fam, result, settings, progress=progress,
-                       target_share=RIVAL_SCOUT_SHARE * POLISH_TARGET_SHARE)
+                       target_share=RIVAL_SCOUT_SHARE * POLISH_TARGET_SHARE, model=model)
     if "polish" not in scout.status:  # quiet enough for the scout: the full polish decides
-        return polish_fit(measurement, fam, result, settings, progress=progress)
+        return polish_fit(measurement, fam, result, settings, progress=progress, model=model)
     gained = scout.log_likelihood - before
     gained = gained if math.isfinite(gained) else 0.0
     behind_bic = _bic(scout.log_likelihood, fam, n_pixels) - winner["bic"]
@@ -438,7 +439,7 @@ def _scouted_polish(measurement, fam, result, winner: dict, settings, n_pixels: 
                              f"{RIVAL_SCOUT_SHARE:g}x the target render noise: {behind_bic:.0f} behind "
                              f"the winner in BIC, beyond the full polish's reach ({reach:.0f})"}
         return replace(scout, status={**scout.status, "polish": record})
-    full = polish_fit(measurement, fam, scout, settings, progress=progress)
+    full = polish_fit(measurement, fam, scout, settings, progress=progress, model=model)
     return replace(full, status={**full.status, "polish": {**full.status.get("polish", {}), "scouted": True}})
 
 

@@ -1019,14 +1019,16 @@ def refine_verification(measurement: Measurement, family: Family, result: FitRes
 
 def polish_fit(measurement: Measurement, family: Family, result: FitResult,
                settings: FitSettings | None = None, progress: Callable[[dict], None] | None = None,
-               target_share: float = POLISH_TARGET_SHARE) -> FitResult:
+               target_share: float = POLISH_TARGET_SHARE, model: ForwardModel | None = None) -> FitResult:
     """Stage 3 and a new verification for a fit made with ``polish=False`` (module docstring).
 
     ``result`` is returned as it is when its renders were quiet enough already (below
-    ``target_share``: :func:`_polish`).
+    ``target_share``: :func:`_polish`). ``model``: a :class:`ForwardModel` of ``measurement`` and
+    ``family`` to render with (its last render is not traced again: a scout's probe, for the full
+    polish after it, ``fitting.model_selection``); a new one by default.
     """
     settings = settings or FitSettings()
-    model = ForwardModel(measurement, family)
+    model = model or ForwardModel(measurement, family)
     t0 = time.perf_counter()
     polished = _polish(model, result, settings, progress, target_share)
     if "polish" in polished.status:

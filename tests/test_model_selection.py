@@ -39,7 +39,7 @@ def _run_race(monkeypatch, names, global_fit, continue_fit, refine_verification=
     """fit_families over ``names`` with the race's stages replaced by stand-ins (no polish)."""
     monkeypatch.setattr(selection, "global_fit", global_fit)
     monkeypatch.setattr(selection, "continue_fit", continue_fit)
-    monkeypatch.setattr(selection, "polish_fit", lambda measurement, fam, result, settings=None, progress=None, target_share=None: result)
+    monkeypatch.setattr(selection, "polish_fit", lambda measurement, fam, result, settings=None, progress=None, target_share=None, model=None: result)
     monkeypatch.setattr(selection, "refine_verification",
                         refine_verification or (lambda measurement, fam, result, factor=4: result))
     return fit_families(load_measurement(SAMPLES / "soap_hg.dng"), list(names))
@@ -58,7 +58,7 @@ def stand_in_fits(monkeypatch):
         value, stderr, _ = table[fam.name]
         return _fake_result(fam.name, value, stderr)
 
-    def polish_fit(measurement, fam, result, settings=None, progress=None, target_share=None):
+    def polish_fit(measurement, fam, result, settings=None, progress=None, target_share=None, model=None):
         if target_share is not None:  # a rival's scout (_scouted_polish): as far as the stand-in polish
             return _scouted(result)
         polished.append(fam.name)
@@ -229,7 +229,7 @@ def test_a_winner_whose_renders_stay_noisier_than_the_data_is_flagged(stand_in_f
     # meant to be noisier than the data: not flagged
     for share, method, flagged in ((11.0, "bobyqa", True), (0.5 * POLISH_TARGET_SHARE, "bobyqa", False),
                                    (11.0, "response_surface", False)):
-        monkeypatch.setattr(selection, "polish_fit", lambda m, fam, result, settings=None, progress=None, target_share=None, s=share,
+        monkeypatch.setattr(selection, "polish_fit", lambda m, fam, result, settings=None, progress=None, target_share=None, model=None, s=share,
                             method=method: replace(result, status=dict(result.status, polish_share=s,
                                                                        polish={"method": method})))
         report = fit_families(measurement, ["hg", "vmf"])
@@ -291,7 +291,7 @@ def test_a_rival_of_the_other_forward_kind_the_winners_polish_could_have_beaten_
     def fit_family(measurement, fam, settings=None, progress=None, polish=True, start=None):
         return _fake_result(fam.name, table[fam.name][0], 1.0)
 
-    def polish_fit(measurement, fam, result, settings=None, progress=None, target_share=None):
+    def polish_fit(measurement, fam, result, settings=None, progress=None, target_share=None, model=None):
         if target_share is not None:  # a rival's scout (_scouted_polish): as far as the stand-in polish
             return _scouted(replace(result, log_likelihood=table[fam.name][1]))
         polished.append(fam.name)
@@ -324,7 +324,7 @@ def test_a_rivals_scout_decides_whether_its_full_polish_is_worth_it(monkeypatch,
     # behind, within 440): the full polish follows from the scout's end, and wins (-880)
     calls = []
 
-    def polish_fit(measurement, fam, result, settings=None, progress=None, target_share=None):
+    def polish_fit(measurement, fam, result, settings=None, progress=None, target_share=None, model=None):
         calls.append((fam.name, target_share))
         if fam.name == "hg":
             return replace(result, log_likelihood=-900.0, status={**result.status, "polish": {"method": "bobyqa"}})
@@ -367,7 +367,7 @@ def test_a_winner_the_refinement_puts_first_is_polished_even_when_its_kind_was_p
     def fit_family(measurement, fam, settings=None, progress=None, polish=True, start=None):
         return _fake_result(fam.name, table[fam.name][0], 100.0)
 
-    def polish_fit(measurement, fam, result, settings=None, progress=None, target_share=None):
+    def polish_fit(measurement, fam, result, settings=None, progress=None, target_share=None, model=None):
         if target_share is not None:  # a rival's scout (_scouted_polish): as far as the stand-in polish
             return _scouted(replace(result, log_likelihood=table[fam.name][1] if fam.name == "hg+hg" else result.log_likelihood + 5.0))
         polished.append(fam.name)
@@ -397,7 +397,7 @@ def test_the_simplest_family_of_the_leaders_kind_wins_when_the_data_cannot_tell_
     def fit_family(measurement, fam, settings=None, progress=None, polish=True, start=None):
         return _fake_result(fam.name, table[fam.name], 300.0)
 
-    def polish_fit(measurement, fam, result, settings=None, progress=None, target_share=None):
+    def polish_fit(measurement, fam, result, settings=None, progress=None, target_share=None, model=None):
         if target_share is not None:  # a rival's scout (_scouted_polish): as far as the stand-in polish
             return _scouted(replace(result, log_likelihood=result.log_likelihood + 10.0))
         polished.append(fam.name)
@@ -451,7 +451,7 @@ def _refinement_run(monkeypatch, table) -> tuple[list[str], FitReport]:
             **result.status, "verification_photons": factor * result.status["verification_photons"]})
 
     monkeypatch.setattr(selection, "fit_family", fit_family)
-    monkeypatch.setattr(selection, "polish_fit", lambda measurement, fam, result, settings=None, progress=None, target_share=None: result)
+    monkeypatch.setattr(selection, "polish_fit", lambda measurement, fam, result, settings=None, progress=None, target_share=None, model=None: result)
     monkeypatch.setattr(selection, "refine_verification", refine_verification)
     return refined, fit_families(load_measurement(SAMPLES / "soap_hg.dng"), list(table))
 
@@ -557,7 +557,7 @@ def test_the_rival_polished_is_the_other_kinds_best_by_its_bics_upper_bound(monk
     gains = {"hg": 400.0, "vmf+hg": 1000.0}
     polished = []
 
-    def polish_fit(measurement, fam, result, settings=None, progress=None, target_share=None):
+    def polish_fit(measurement, fam, result, settings=None, progress=None, target_share=None, model=None):
         if target_share is not None:  # a rival's scout (_scouted_polish): as far as the stand-in polish
             return _scouted(replace(result, log_likelihood=result.log_likelihood + gains.get(fam.name, 0.0)))
         polished.append(fam.name)
@@ -585,7 +585,7 @@ def test_the_other_kinds_most_general_family_is_its_rival_and_the_race_gains_owe
              "vmf+hg": (-60_000.0, -35_852.0, 323.0, -26_928.0), "vmf": (-116_003.0, None, 2702.0, None)}
     polished = []
 
-    def polish_fit(measurement, fam, result, settings=None, progress=None, target_share=None):
+    def polish_fit(measurement, fam, result, settings=None, progress=None, target_share=None, model=None):
         if target_share is not None:  # a rival's scout (_scouted_polish): as far as the stand-in polish
             return _scouted(replace(result, log_likelihood=table[fam.name][3]))
         polished.append(fam.name)
@@ -616,7 +616,7 @@ def test_a_stage_with_no_likelihood_owes_no_gain_and_no_inf_reaches_the_report(m
                         _fake_result(fam.name, table[fam.name][0], 5.0))
     monkeypatch.setattr(selection, "continue_fit", lambda measurement, fam, result, settings=None,
                         progress=None, polish=True: replace(result, log_likelihood=table[fam.name][1]))
-    monkeypatch.setattr(selection, "polish_fit", lambda measurement, fam, result, settings=None, progress=None, target_share=None: result)
+    monkeypatch.setattr(selection, "polish_fit", lambda measurement, fam, result, settings=None, progress=None, target_share=None, model=None: result)
     monkeypatch.setattr(selection, "refine_verification", lambda measurement, fam, result, factor=4: result)
     report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), list(table))
     by_name = {e["family"]: e for e in report.families}
@@ -701,3 +701,22 @@ def test_all_families_on_a_single_lobe_wax_sample_choose_the_truths_kind_and_app
     assert report.shape_agrees is True
     assert abs(report.best["mean_cosine"] - truth.mean_cosine) <= 0.02
     assert abs(report.best["D_C"] - truth.D_C) <= 0.05
+
+
+def test_a_rival_quiet_enough_for_its_scout_is_probed_once_for_both_polishes(monkeypatch):
+    # soap_hg's hg at the truth with a 480k-photon local stage: its render is quieter than both the
+    # scout's and the full polish's targets, so neither polishes; they share one forward model, so
+    # the full polish's probe is the scout's render again rather than a second trace (session 20's
+    # note: the same render traced twice, ~0.15 s at the default budget's 60k photons)
+    import fitting.optimise as optimise
+
+    traced = []
+    real = optimise.render_slab
+    monkeypatch.setattr(optimise, "render_slab", lambda *args, **kwargs: traced.append(1) or real(*args, **kwargs))
+    hg = family("hg")
+    local = optimise._result(hg, hg.to_unit([0.5]), True, {"local": {"photons": 480_000}}, 0, 0.0)
+    fit = selection._scouted_polish(load_measurement(SAMPLES / "soap_hg.dng"), hg, local,
+                                    {"bic": 0.0, "log_likelihood_stderr": 0.0},
+                                    optimise.FitSettings(photons=480_000 // optimise.LOCAL_PHOTONS_FACTOR), 16_384, None)
+    assert "polish" not in fit.status and fit.parameters == local.parameters
+    assert len(traced) == 1
