@@ -17,6 +17,10 @@ noise is small next to what is measured. Written to
    truths, each fitted and sampled (``fitting.posterior``); the fraction of
    95 % intervals of C-bar and D_C that cover the truth (goal >= 90 %), and
    the posterior's seconds (goal: under 5 minutes).
+4. **Posterised**: the bundled posterised soap samples (``samples/*.png``, 8 bands
+   of the log signal) fitted with their own family at the default budget, on
+   ``--repeats`` seeds: seconds, errors, and the band polish's photons
+   (``fitting.optimise.BAND_POLISH_STDERR``).
 
 The machine is shared: the 1-minute load average is recorded with each
 run; medians and ratios measured in one run are what to quote.
@@ -163,6 +167,28 @@ def coverage(folder: Path, cases: int, photons: int = FitSettings.photons,
     return rows
 
 
+#: The posterised samples of section 4 and their families (the wax ones take minutes each: the
+#: band polish runs at the 7.68M-photon cap for wax_vmf.png, 348 s).
+POSTERISED = [("soap_hg", "hg"), ("soap_vmf", "vmf")]
+
+
+def posterised(repeats: int) -> list[dict]:
+    rows = []
+    for name, fam in POSTERISED:
+        spec = json.loads((ROOT / "samples" / f"{name}.truth.json").read_text())["phase"]
+        m = load_measurement(ROOT / "samples" / f"{name}.png")
+        for r in range(repeats):
+            started = time.perf_counter()
+            fit = fit_family(m, family(fam), FitSettings(seed=1 + r))
+            seconds = time.perf_counter() - started
+            dc, dd = _errors(fit.phase, spec)
+            rows.append({"sample": f"{name}.png", "truth": spec, "family": fam, "repeat": r, "seconds": seconds,
+                         "phase": fit.phase, "error_mean_cosine": dc, "error_D_C": dd, "load": _load(),
+                         "polish_photons": fit.status.get("polish", {}).get("photons")})
+            print(f"{name}.png r{r}: {fit.phase} dC {dc:.4f} dD {dd:.4f} {seconds:.1f} s", file=sys.stderr)
+    return rows
+
+
 def _median(rows, key):
     return float(np.median([r[key] for r in rows])) if rows else float("nan")
 
@@ -229,6 +255,18 @@ def write(results: dict) -> None:
                          f"{r['mean_cosine_interval95'][1]:.4f}] | {r['mean_cosine_covered']} | "
                          f"[{r['D_C_interval95'][0]:.4f}, {r['D_C_interval95'][1]:.4f}] | {r['D_C_covered']} | "
                          f"{r.get('noise_inflation', 1.0):.2f} | {r.get('renders', '')} | {r['seconds']:.0f} |")
+    post = results.get("posterised") or []
+    if post:
+        lines += ["", "## Posterised samples, own family, default budget", "",
+                  "The band likelihood's render smoothed by one cell, the fit polished by wide parabolas at the "
+                  "photons its band log-likelihood's error asks for (README, *Posterised fits*). One polish "
+                  "realisation scatters by ~0.01 in C-bar; the posterior averages five.", "",
+                  "| sample | truth | family | seed | seconds | abs err C-bar | abs err D_C | polish photons | load |",
+                  "|---|---|---|---:|---:|---:|---:|---:|---:|"]
+        for r in post:
+            photons = f"{r['polish_photons']:,}" if r.get("polish_photons") else "none"
+            lines.append(f"| `{r['sample']}` | `{r['truth']}` | {r['family']} | {r['repeat'] + 1} | {r['seconds']:.0f} | "
+                         f"{r['error_mean_cosine']:.4f} | {r['error_D_C']:.4f} | {photons} | {r['load']:.1f} |")
     (RESULTS / "fit.md").write_text("\n".join(lines) + "\n")
     import matplotlib
 
@@ -261,13 +299,13 @@ def main(argv=None) -> int:
     parser.add_argument("--quick", action="store_true", help="two budgets, no all-families run")
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--coverage", type=int, default=0, help="posterior coverage cases (0: none)")
-    parser.add_argument("--only", choices=["time", "families", "coverage"], action="append",
+    parser.add_argument("--only", choices=["time", "families", "coverage", "posterised"], action="append",
                         help="run only these sections (repeatable); the others are kept from fit.json")
     args = parser.parse_args(argv)
     budgets = BUDGETS[:2] if args.quick else BUDGETS
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
                             text=True).stdout.strip()
-    sections = set(args.only or ["time", "families", "coverage"])
+    sections = set(args.only or ["time", "families", "coverage", "posterised"])
     # the sections not (yet) rerun are the previous run's, and fit.md says so
     previous = json.loads((RESULTS / "fit.json").read_text()) if (RESULTS / "fit.json").exists() else {}
     results = {"date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
@@ -276,6 +314,7 @@ def main(argv=None) -> int:
     results["time_against_error"] = previous.get("time_against_error", [])
     results["all_families"] = previous.get("all_families")
     results["coverage"] = previous.get("coverage", [])
+    results["posterised"] = previous.get("posterised", [])
     done = []
     # the commit each section was measured at (fit.json before per-section commits: the last run's
     # sections_rerun at its commit, the others at its other_sections_from)
@@ -306,6 +345,9 @@ def main(argv=None) -> int:
         if "coverage" in sections and args.coverage:
             results["coverage"] = coverage(folder, args.coverage)
             checkpoint("coverage")
+        if "posterised" in sections:
+            results["posterised"] = posterised(args.repeats)
+            checkpoint("posterised")
     print(f"wrote {RESULTS / 'fit.md'}")
     return 0
 
