@@ -58,7 +58,7 @@ import numpy as np
 from scipy import ndimage, optimize, special
 
 __all__ = ["LikelihoodResult", "raw_log_likelihood", "posterised_log_likelihood", "LOG_JITTER",
-           "BAND_SMOOTHING_CELLS", "band_render",
+           "BAND_SMOOTHING_CELLS", "band_render", "smooth_batches",
            "ResidualCorrelation", "residual_correlation", "CORRELATION_BLOCKS_PX"]
 
 #: Noise of log intensity at a band boundary beyond the render's (camera noise, quantisation).
@@ -266,6 +266,15 @@ def _band_inputs(band, valid, model, model_variance=None):
     return k[use], int(k.max()), log_m, sigma
 
 
+def smooth_batches(batches, smoothing_cells: float = BAND_SMOOTHING_CELLS) -> np.ndarray:
+    """Each of a render's batch images (shape (B, rows, cols)) smoothed as :func:`band_render`
+    smooths the render (the filter is linear: the smoothed batches' mean is the smoothed render)."""
+    batches = np.asarray(batches, dtype=np.float64)
+    if smoothing_cells <= 0:
+        return batches
+    return ndimage.gaussian_filter(batches, (0, smoothing_cells, smoothing_cells))
+
+
 def band_render(image, batches=None, variance=None, smoothing_cells: float = BAND_SMOOTHING_CELLS):
     """A render as the band likelihood compares it with the bands: (image, variance) smoothed.
 
@@ -288,9 +297,7 @@ def band_render(image, batches=None, variance=None, smoothing_cells: float = BAN
     """
     image = np.asarray(image, dtype=np.float64)
     if batches is not None:
-        batches = np.asarray(batches, dtype=np.float64)
-        if smoothing_cells > 0:
-            batches = ndimage.gaussian_filter(batches, (0, smoothing_cells, smoothing_cells))
+        batches = smooth_batches(batches, smoothing_cells)
         smoothed = ndimage.gaussian_filter(image, smoothing_cells) if smoothing_cells > 0 else image
         return smoothed, batches.var(axis=0, ddof=1) / batches.shape[0]
     if smoothing_cells <= 0:

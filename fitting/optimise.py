@@ -85,7 +85,8 @@ from acquisition.measurement import Measurement
 from renderer.phase.families import Family
 from renderer.phase.families import family as family_by_name
 from fitting.entry_point import MIN_SIGMA_PX, profile_entry_shift
-from fitting.likelihood import LikelihoodResult, band_render, posterised_log_likelihood, raw_log_likelihood
+from fitting.likelihood import (LikelihoodResult, band_render, posterised_log_likelihood, raw_log_likelihood,
+                                smooth_batches)
 from fitting.parabola_polish import PROFILE_STEP_MAX, parabola_polish, parabola_steps
 from renderer.phase import describe
 from renderer.slab_scene import Medium, SlabScene
@@ -415,14 +416,13 @@ class ForwardModel:
         if batches is None or len(batches) < 3:
             return 0.0
         cells = m.batch_cells(batches)
+        if m.kind != "raw":  # smoothed once: each leave-one-out image is then smoothed as a render is
+            cells = smooth_batches(cells)
         values = []
         for k in range(len(cells)):
             rest = np.delete(cells, k, axis=0)
-            if m.kind == "raw":
-                image, variance = rest.mean(axis=0), rest.var(axis=0, ddof=1) / rest.shape[0]
-            else:
-                image, variance = band_render(rest.mean(axis=0), rest)
-            values.append(self._likelihood(image, variance).log_likelihood)
+            variance = rest.var(axis=0, ddof=1) / rest.shape[0]
+            values.append(self._likelihood(rest.mean(axis=0), variance).log_likelihood)
         values = np.array(values)
         if np.any(values <= -1e299):
             return 0.0
@@ -477,11 +477,13 @@ class ForwardModel:
         (``fitting.likelihood.band_render``, the variance from the smoothed batches).
         """
         m = self.measurement
-        image, variance = m.cells_from_render(render.radiance, render.stderr**2, render.batch_radiance)
         if m.kind == "raw":
-            return image, variance
-        batches = None if render.batch_radiance is None else m.batch_cells(render.batch_radiance)
-        return band_render(image, batches, variance)
+            return m.cells_from_render(render.radiance, render.stderr**2, render.batch_radiance)
+        if render.batch_radiance is None:
+            image, variance = m.cells_from_render(render.radiance, render.stderr**2)
+            return band_render(image, variance=variance)
+        image, _ = m.cells_from_render(render.radiance)  # the variance comes from the smoothed batches
+        return band_render(image, m.batch_cells(render.batch_radiance))
 
     def _likelihood(self, image, variance, weight_variance=None) -> LikelihoodResult:
         """The measurement's likelihood (RAW or posterised) of a render sampled on its grid."""
@@ -804,7 +806,8 @@ def band_polish_photons(photons: int, stderr: float, n_cells: int, step: int, ca
     target = BAND_POLISH_STDERR * math.sqrt(max(n_cells, 1) / 2.0) * math.sqrt(target_share / POLISH_TARGET_SHARE)
     if not stderr > target:
         return None
-    wanted = max(photons * (stderr / target) ** 2, BAND_POLISH_MIN_PHOTONS_FACTOR * step * POLISH_TARGET_SHARE / target_share)
+    floor = BAND_POLISH_MIN_PHOTONS_FACTOR * step * POLISH_TARGET_SHARE / target_share
+    wanted = max(photons * (stderr / target) ** 2, floor)
     return int(min(cap, max(photons + step, step * math.ceil(wanted / step))))
 
 
