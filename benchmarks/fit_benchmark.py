@@ -112,14 +112,32 @@ def time_against_error(folder: Path, repeats: int, budgets) -> list[dict]:
     return rows
 
 
+#: Seeds of the all-families runs: the race's close decisions follow its renders, so its time is a
+#: spread over seeds (59-91 s in session 22's trace runs of one seed), reported as median and range.
+ALL_FAMILIES_SEEDS = (1, 2, 3)
+
+
 def all_families(folder: Path, photons: int = 30_000, evaluations: int = 40) -> dict:
     path, _ = _truth(folder, "soap", "hg:0.5", shape=(256, 256), pitch=0.1, seed=11)
     m = load_measurement(path)
-    settings = FitSettings(photons=photons, global_evaluations=evaluations, local_evaluations=evaluations)
-    started = time.perf_counter()
-    report = fit_families(m, None, settings=settings)
-    seconds = time.perf_counter() - started
-    load = _load()
+    runs = []
+    for seed in ALL_FAMILIES_SEEDS:
+        settings = FitSettings(photons=photons, global_evaluations=evaluations, local_evaluations=evaluations,
+                               seed=seed)
+        started = time.perf_counter()
+        run = fit_families(m, None, settings=settings)
+        seconds = time.perf_counter() - started
+        runs.append({"seed": seed, "seconds": seconds, "winner": run.best["family"], "phase": run.best["phase"],
+                     "error_mean_cosine": _errors(run.best["phase"], "hg:0.5")[0],
+                     "indistinguishable": run.indistinguishable, "load": _load(),
+                     "per_family_seconds": {e["family"]: e["seconds"] for e in run.families}})
+        print(f"all families, seed {seed}: {runs[-1]}", file=sys.stderr, flush=True)
+        if seed == ALL_FAMILIES_SEEDS[0]:
+            report = run
+    settings = FitSettings(photons=photons, global_evaluations=evaluations, local_evaluations=evaluations,
+                           seed=ALL_FAMILIES_SEEDS[0])
+    seconds = float(np.median([r["seconds"] for r in runs]))
+    load = float(np.median([r["load"] for r in runs]))
     # the winner's posterior on the same 256 x 256 acquisition (issue 5's goal: under 5 minutes)
     winner = next(e for e in report.families if e["family"] == report.best["family"])
     fit = FitResult(**{k: winner[k] for k in FitResult.__dataclass_fields__})
@@ -134,7 +152,7 @@ def all_families(folder: Path, photons: int = 30_000, evaluations: int = 40) -> 
     return {"seconds": seconds, "winner": report.best["family"], "phase": report.best["phase"],
             "indistinguishable": report.indistinguishable, "per_family_seconds": {
                 e["family"]: e["seconds"] for e in report.families}, "load": load,
-            "photons": photons, "evaluations": evaluations, "posterior": posterior}
+            "photons": photons, "evaluations": evaluations, "posterior": posterior, "runs": runs}
 
 
 def coverage(folder: Path, cases: int, photons: int = FitSettings.photons,
@@ -223,11 +241,19 @@ def write(results: dict) -> None:
                              f"{_median(sel, 'load'):.1f} |")
     if results.get("all_families"):
         a = results["all_families"]
+        runs = a.get("runs") or []
+        spread = (f" (median of {len(runs)} runs, seeds {', '.join(str(r['seed']) for r in runs)}: "
+                  + ", ".join(f"{r['seconds']:.0f}" for r in runs) + " s)") if len(runs) > 1 else ""
         lines += ["", "## All eight families, 256 x 256 soap (truth `hg:0.5`)", "",
-                  f"{a['seconds']:.0f} s at {a['photons']:,} photons and {a['evaluations']} evaluations per stage "
+                  f"{a['seconds']:.0f} s{spread} at {a['photons']:,} photons and {a['evaluations']} evaluations per stage "
                   f"(goal: under 60 s); winner `{a['phase']}` ({a['winner']}); indistinguishable (dBIC < 10 + 2 se): "
                   f"{', '.join(a['indistinguishable']) or 'none'}; load {a['load']:.1f}. Per family: "
                   + ", ".join(f"{k} {v:.0f} s" for k, v in a["per_family_seconds"].items()) + "."]
+        if len(runs) > 1:
+            lines += ["", "| seed | seconds | winner | abs err C-bar | indistinguishable | load |",
+                      "|---:|---:|---|---:|---|---:|"]
+            lines += [f"| {r['seed']} | {r['seconds']:.0f} | `{r['phase']}` | {r['error_mean_cosine']:.4f} | "
+                      f"{', '.join(r['indistinguishable']) or 'none'} | {r['load']:.1f} |" for r in runs]
         if a.get("posterior"):
             p = a["posterior"]
             lines += ["", f"The winner's posterior on the same acquisition: {p['seconds']:.0f} s (goal: under 300 s; "

@@ -57,7 +57,9 @@ does, and it is reported at the lobe's optimum. A family whose global optimum tr
 refined one by more than twice the largest gain any local stage made (plus four standard errors),
 after three were refined, is not refined either: it cannot win. Where only the four standard
 errors keep it in and half of them would not, its optimum is verified again with 4x the photons
-first (a bad fit's verification is noisy: its residuals are large). Measured on the soap truth:
+first (a bad fit's verification is noisy: its residuals are large). A refined family's verification
+gets its second, quieter render (``fitting.optimise.quieter_verification``) only while it could lead
+(:func:`_could_lead`, ``RACE_QUIET_STDERRS``). Measured on the soap truth:
 four of the six two-component families (``vmf+iso``, ``hg+hg``, ``vmf+hg``, ``hg+vmf``) collapsed
 onto their lobes; refined, their local stages had taken 27 s of a 171 s run and all four
 ended below their lobes' fits.
@@ -87,10 +89,11 @@ from acquisition.shape import ShapeClass, back_trough, classify_contours
 from renderer.phase.families import FAMILIES, Family, family
 from fitting.optimise import (POLISH_TARGET_SHARE, VERIFY_MAX_PHOTONS_FACTOR, VERIFY_PHOTONS_FACTOR,
                               VERIFY_SEED_OFFSET, FitResult, FitSettings, ForwardModel, continue_fit, fit_family,
-                              global_fit, nested_start, polish_fit, refine_verification, screened)
+                              global_fit, nested_start, polish_fit, quieter_verification, refine_verification,
+                              screened)
 
 __all__ = ["FitReport", "fit_families", "predicted_shape", "DISTINGUISHABLE_BIC", "REFINE_ROUNDS", "REFINE_WORTH_SHARE",
-           "RACE_MIN_REFINED", "RACE_GAIN_FACTOR", "COLLAPSED_SHARE", "POLISH_RIVALS_PER_KIND",
+           "RACE_MIN_REFINED", "RACE_GAIN_FACTOR", "RACE_QUIET_STDERRS", "COLLAPSED_SHARE", "POLISH_RIVALS_PER_KIND",
            "RIVAL_SCOUT_SHARE"]
 
 #: BIC difference above which the data tell two families apart.
@@ -108,6 +111,13 @@ REFINE_WORTH_SHARE = 0.5
 #: skipped, and the multiple of the largest local gain seen that a global optimum may trail by.
 RACE_MIN_REFINED = 3
 RACE_GAIN_FACTOR = 2.0
+#: A refined family's verification is rendered again with more photons when its error is over the
+#: target (``fitting.optimise.quieter_verification``) only while it trails the race's best by at most
+#: this many standard errors of the difference (:func:`_could_lead`): a family further behind is ranked
+#: behind at either precision, and a close call is refined later anyway (:func:`_undecided`).
+#: Measured on the 256 x 256 soap benchmark truth (``hg:0.5``): ``vmf``, 6,500 in log L behind
+#: ``hg`` (errors 1,500 and 370 at 480k photons), took a 1.92M-photon render (3.8 s of 59-91 s).
+RACE_QUIET_STDERRS = 2.0
 #: Families of the other forward kind than the winner's polished as its rivals, at most
 #: (:func:`_polish_contenders`). 1: with 2, the 256 x 256 soap benchmark truth's all-families run
 #: took 198 s against 109 s (a second HG rival, ``hg+iso``, polished for nothing, and the
@@ -608,7 +618,9 @@ def _race(measurement, families: dict, starts: dict, settings, stage_progress) -
                     "code": 0, "message": message, "photons": 0, "skipped": True}})
                 continue
         refined = continue_fit(measurement, families[name], start, settings, progress=stage_progress(name),
-                               polish=False)
+                               polish=False, quiet=False)
+        if _could_lead(refined, results.values()):
+            refined = quieter_verification(ForwardModel(measurement, fam), refined, settings or FitSettings())
         gain = refined.log_likelihood - start.log_likelihood
         if not math.isfinite(gain):  # a verification with no likelihood (-inf): no gain to allow for
             results[name] = refined
@@ -617,6 +629,17 @@ def _race(measurement, families: dict, starts: dict, settings, stage_progress) -
         results[name] = replace(refined, status={**refined.status, "local": {**refined.status.get("local", {}),
                                                                              "gain": gain}})
     return {name: results[name] for name in starts}
+
+
+def _could_lead(result: FitResult, others) -> bool:
+    """Whether ``result``'s verified log-likelihood is within ``RACE_QUIET_STDERRS`` standard errors
+    of the difference (in quadrature) of the best of ``others``, or none of them has one (:func:`_race`)."""
+    scored = [r for r in others if math.isfinite(r.log_likelihood)]
+    if not scored or not math.isfinite(result.log_likelihood):
+        return True
+    leader = max(scored, key=lambda r: r.log_likelihood)
+    return leader.log_likelihood - result.log_likelihood <= RACE_QUIET_STDERRS * math.hypot(
+        leader.log_likelihood_stderr, result.log_likelihood_stderr)
 
 
 def _ranked(results: dict, families: dict, n_pixels: int) -> list[dict]:

@@ -38,8 +38,9 @@ three stages with a growing photon budget:
    log-likelihoods are far enough apart without it. After screening (a sharp
    two-component fit) the polish is by response surfaces instead
    (:func:`response_surface_polish`): rounds of quadratic least squares over a
-   box of renders at the local stage's photons, a fresh seed per round, until
-   the surface's maximum is inside its box. Such a fit's weakly determined
+   box of renders at the local stage's photons, a fresh seed per round, for
+   ``RESPONSE_SURFACE_ROUNDS`` rounds and more while the surface's maximum is
+   on its box's wall. Such a fit's weakly determined
    direction is a ridge across the axes (wax_mix: mostly the backward lobe's
    g), along which BOBYQA's small steps stop on the renders' noise.
    Posterised data are polished by coordinate-wise parabolas
@@ -95,7 +96,7 @@ from renderer.slab_tracer import TracerSettings, render_slab
 __all__ = ["FitResult", "FitSettings", "fit_family", "global_fit", "continue_fit", "ForwardModel", "verify_fit",
            "refine_verification", "polish_fit", "nested_start", "screen_and_race", "screened", "response_surface_polish",
            "surface_design_points", "band_polish_photons", "BAND_POLISH_STDERR", "VERIFY_PHOTONS_FACTOR",
-           "VERIFY_SEED_OFFSET", "verify_quietly", "VERIFY_STDERR_FACTOR", "VERIFY_MAX_PHOTONS_FACTOR"]
+           "VERIFY_SEED_OFFSET", "verify_quietly", "quieter_verification", "VERIFY_STDERR_FACTOR", "VERIFY_MAX_PHOTONS_FACTOR"]
 
 _NLOPT_MESSAGES = {
     nlopt.SUCCESS: "success", nlopt.STOPVAL_REACHED: "stopval reached",
@@ -336,9 +337,18 @@ SCREEN_LOCAL_PHOTONS_FACTOR = 16
 #: +-0.15 shrinking 0.6x per round -27,310. The weakly determined direction is a ridge across the
 #: axes (from that local optimum to the truth: g_b +0.31, kappa +0.07, w -0.07 in unit coordinates);
 #: a quadratic's cross terms follow it where axis steps and small trust regions stop on the
-#: renders' piecewise noise.
-RESPONSE_SURFACE_ROUNDS = 3
-RESPONSE_SURFACE_MAX_ROUNDS = 6
+#: renders' piecewise noise. At least 6 rounds, not 3 (session 22): one round's maximum inside its
+#: box is a weak signal at 480k photons (the surfaces' residual sd ~2,500 in log L on wax_mix), and
+#: after 3 rounds all eight families' ``vmf+hg`` polish (from its race's local optimum) stopped at
+#: kappa 17.1, g_b -0.56, w 0.92 (D_C 0.084 off), 4,900 below the truth's log L, losing to ``hg+hg``
+#: (D_C 0.060 off: the wrong kind won). From that end, nine rounds, each centre scored at 2M photons:
+#: -29,800 (start), -27,100, -27,200, -25,600, -27,300, -24,700, -24,500 (kappa 25.7, g_b -0.32,
+#: w 0.90: the truth's point, which scores -24,400 at 4M), then along the ridge's flat top to kappa
+#: 29.6 (-24,900, within the 2M renders' errors of 550-1,070); D_C within 0.04 of the truth from the
+#: third round on. The surfaces' predicted gains (0.6-2.8 standard errors in every round) did not tell
+#: the ridge's climb from its top.
+RESPONSE_SURFACE_ROUNDS = 6
+RESPONSE_SURFACE_MAX_ROUNDS = 9
 RESPONSE_SURFACE_WALL = 0.95
 RESPONSE_SURFACE_HALF_WIDTH = 0.06
 
@@ -634,8 +644,12 @@ def screened(status: dict) -> bool:
 
 def continue_fit(measurement: Measurement, family: Family, result: FitResult,
                  settings: FitSettings | None = None, progress: Callable[[dict], None] | None = None,
-                 polish: bool = True) -> FitResult:
-    """Stages 2-4 from a :func:`global_fit` result: local search, polish (``polish``), verification."""
+                 polish: bool = True, quiet: bool = True) -> FitResult:
+    """Stages 2-4 from a :func:`global_fit` result: local search, polish (``polish``), verification.
+
+    The verification is :func:`verify_quietly`'s, or with ``quiet=False`` its first render alone
+    (:func:`quieter_verification` adds the second where it is needed: ``fitting.model_selection``).
+    """
     settings = settings or FitSettings()
     model = ForwardModel(measurement, family)
     started = time.perf_counter()
@@ -652,7 +666,7 @@ def continue_fit(measurement: Measurement, family: Family, result: FitResult,
     local_optimum = out
     if polish:
         out = _polish(model, out, settings, progress)
-    out = verify_quietly(model, out, settings, started=started)
+    out = (verify_quietly if quiet else _first_verification)(model, out, settings, started=started)
     out = _kept_polish(model, local_optimum, out)
     return replace(out, nfev=result.nfev + model.renders, seconds=result.seconds + out.seconds)
 
@@ -994,18 +1008,34 @@ def verify_quietly(model: ForwardModel, result: FitResult, settings: FitSettings
     1 / sqrt(photons) (it falls faster where the render's noise dominates the residuals), in
     powers of 4 up to ``VERIFY_MAX_PHOTONS_FACTOR`` x ``FitSettings.photons``.
     """
-    photons = VERIFY_PHOTONS_FACTOR * settings.photons
-    seed = settings.seed + VERIFY_SEED_OFFSET
-    out = verify_fit(model, result, photons, seed, started=started)
+    return quieter_verification(model, _first_verification(model, result, settings, started), settings)
+
+
+def _first_verification(model: ForwardModel, result: FitResult, settings: FitSettings,
+                        started: float | None = None) -> FitResult:
+    """:func:`verify_fit` with ``VERIFY_PHOTONS_FACTOR`` x the photons on the verification's seed."""
+    return verify_fit(model, result, VERIFY_PHOTONS_FACTOR * settings.photons, settings.seed + VERIFY_SEED_OFFSET,
+                      started=started)
+
+
+def quieter_verification(model: ForwardModel, verified: FitResult, settings: FitSettings) -> FitResult:
+    """``verified`` (a :func:`verify_fit` result) rendered once more, on its seed, when its error
+    is over :func:`verify_quietly`'s target; as it is otherwise.
+
+    :func:`verify_quietly` is a verification followed by this; ``fitting.model_selection``'s race
+    verifies first and asks for this only for the families that could lead.
+    """
+    photons = int(verified.status["verification_photons"])
+    seed = int(verified.status["verification_seed"])
     target = VERIFY_STDERR_FACTOR * math.sqrt(max(int(model.measurement.valid.sum()), 1) / 2.0)
     cap = VERIFY_MAX_PHOTONS_FACTOR * settings.photons
-    stderr = out.log_likelihood_stderr
+    stderr = verified.log_likelihood_stderr
     if not stderr > target or photons >= cap:
-        return out
+        return verified
     factor = 4 ** math.ceil(math.log((stderr / target) ** 2, 4))
     t0 = time.perf_counter()
-    again = verify_fit(model, result, int(min(cap, factor * photons)), seed)
-    return replace(again, nfev=out.nfev + 1, seconds=out.seconds + time.perf_counter() - t0)
+    again = verify_fit(model, verified, int(min(cap, factor * photons)), seed)
+    return replace(again, nfev=verified.nfev + 1, seconds=verified.seconds + time.perf_counter() - t0)
 
 
 def refine_verification(measurement: Measurement, family: Family, result: FitResult,

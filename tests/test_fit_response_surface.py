@@ -47,11 +47,11 @@ def stand_in(monkeypatch):
 
 
 def test_response_surfaces_follow_a_ridge_across_the_axes_to_its_top(stand_in):
-    # the start 0.24 down the ridge (8,600 in log L below its top; seed 1's local optimum is ~5,000
+    # the start 0.4 down the ridge (24,000 in log L below its top; seed 1's local optimum is ~5,000
     # below the truth): each round's box reaches 0.06 along an axis, so the surface's maximum is on
-    # the box's wall until the top is inside (more than the 3 rounds of a start near the top);
+    # the box's wall until the top is inside (more than the 6 rounds of a start near the top);
     # tolerance 0.02 (the noise's cells are 0.01, the last surface's error a fraction of that)
-    start = OPTIMUM - 0.24 * RIDGE
+    start = OPTIMUM - 0.4 * RIDGE
     status = {}
     x = response_surface_polish(stand_in.model, start, 480_000, 501, status)
     assert np.linalg.norm(x - OPTIMUM) < 0.02

@@ -136,7 +136,7 @@ def test_the_race_skips_the_local_stage_of_a_family_that_cannot_win(monkeypatch)
         assert verify
         return _fake_result(fam.name, table[fam.name][0], 5.0)
 
-    def continue_fit(measurement, fam, result, settings=None, progress=None, polish=True, start=None):
+    def continue_fit(measurement, fam, result, settings=None, progress=None, polish=True, quiet=True, start=None):
         assert not polish
         refined.append(fam.name)
         return replace(result, log_likelihood=table[fam.name][1])
@@ -168,7 +168,7 @@ def test_the_race_does_not_refine_a_family_whose_global_optimum_is_its_nested_lo
         values = fam.values_at_nested([0.5]) if fam.name == "hg+vmf" else None
         return _fake_result(fam.name, table[fam.name][0], 5.0, values)
 
-    def continue_fit(measurement, fam, result, settings=None, progress=None, polish=True):
+    def continue_fit(measurement, fam, result, settings=None, progress=None, polish=True, quiet=True):
         refined.append(fam.name)
         return replace(result, log_likelihood=table[fam.name][1])
 
@@ -191,6 +191,35 @@ def test_the_race_does_not_refine_a_family_whose_global_optimum_is_its_nested_lo
     assert sum(note.count("hg+vmf") for note in race_notes(report)) == 1
 
 
+def test_the_race_renders_a_quieter_verification_only_for_families_that_could_lead(monkeypatch):
+    # every local stage is verified once; the second, quieter render (its error over the target)
+    # goes to the first refined family and to those within RACE_QUIET_STDERRS errors of the
+    # difference behind the best so far: vmf, 6,000 behind with errors 1,500 and 300, is ranked
+    # behind at either precision and gets none; hg+iso, 1,000 behind, could lead and gets one
+    table = {"hg": (-1000.0, -900.0, 300.0), "hg+iso": (-1100.0, -1900.0, 900.0), "vmf": (-1200.0, -6900.0, 1500.0)}
+    quieted, asked = [], []
+
+    def global_fit(measurement, fam, settings=None, progress=None, verify=True, start=None):
+        return _fake_result(fam.name, table[fam.name][0], 5.0)
+
+    def continue_fit(measurement, fam, result, settings=None, progress=None, polish=True, quiet=True, start=None):
+        asked.append(quiet)
+        return replace(result, log_likelihood=table[fam.name][1], log_likelihood_stderr=table[fam.name][2])
+
+    def quieter_verification(model, verified, settings):
+        quieted.append(verified.family)
+        return replace(verified, log_likelihood_stderr=0.5 * verified.log_likelihood_stderr)
+
+    monkeypatch.setattr(selection, "quieter_verification", quieter_verification)
+    monkeypatch.setattr(selection, "RACE_MIN_REFINED", 1)  # the race's path with three families
+    report = _run_race(monkeypatch, table, global_fit, continue_fit)
+    assert asked == [False, False, False]  # continue_fit's own verification is the first render alone
+    assert quieted == ["hg", "hg+iso"]
+    by_name = {e["family"]: e for e in report.families}
+    assert by_name["vmf"]["log_likelihood_stderr"] == 1500.0
+    assert by_name["hg"]["log_likelihood_stderr"] == 150.0
+
+
 def test_the_race_verifies_again_a_family_only_its_verification_noise_keeps_in(monkeypatch):
     # hg+hg trails the best refined family (-900) by 3,100 with a verification error of 600 (a bad
     # fit's error is large): beyond 2 x the largest gain (200) + 4 se = 2,800, skipped outright;
@@ -204,7 +233,7 @@ def test_the_race_verifies_again_a_family_only_its_verification_noise_keeps_in(m
     def global_fit(measurement, fam, settings=None, progress=None, verify=True, start=None):
         return _fake_result(fam.name, table[fam.name][0], errors.get(fam.name, 5.0))
 
-    def continue_fit(measurement, fam, result, settings=None, progress=None, polish=True):
+    def continue_fit(measurement, fam, result, settings=None, progress=None, polish=True, quiet=True):
         refined.append(fam.name)
         return replace(result, log_likelihood=table[fam.name][1], log_likelihood_stderr=5.0)
 
@@ -303,7 +332,7 @@ def test_a_rival_of_the_other_forward_kind_the_winners_polish_could_have_beaten_
     monkeypatch.setattr(selection, "global_fit", lambda measurement, fam, settings=None, progress=None, start=None:
                         _fake_result(fam.name, table[fam.name][0] - 1000.0, 1.0))
     monkeypatch.setattr(selection, "continue_fit", lambda measurement, fam, result, settings=None,
-                        progress=None, polish=True: replace(result, log_likelihood=table[fam.name][0]))
+                        progress=None, polish=True, quiet=True: replace(result, log_likelihood=table[fam.name][0]))
     monkeypatch.setattr(selection, "refine_verification", lambda measurement, fam, result, factor=4: result)
     monkeypatch.setattr(selection, "POLISH_RIVALS_PER_KIND", rivals)
     report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), list(table))
@@ -594,7 +623,7 @@ def test_the_other_kinds_most_general_family_is_its_rival_and_the_race_gains_owe
     monkeypatch.setattr(selection, "global_fit", lambda measurement, fam, settings=None, progress=None, start=None:
                         _fake_result(fam.name, table[fam.name][0], table[fam.name][2]))
     monkeypatch.setattr(selection, "continue_fit", lambda measurement, fam, result, settings=None,
-                        progress=None, polish=True: replace(result, log_likelihood=table[fam.name][1]))
+                        progress=None, polish=True, quiet=True: replace(result, log_likelihood=table[fam.name][1]))
     monkeypatch.setattr(selection, "polish_fit", polish_fit)
     monkeypatch.setattr(selection, "refine_verification", lambda measurement, fam, result, factor=4: result)
     report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), list(table))
@@ -615,7 +644,7 @@ def test_a_stage_with_no_likelihood_owes_no_gain_and_no_inf_reaches_the_report(m
     monkeypatch.setattr(selection, "global_fit", lambda measurement, fam, settings=None, progress=None, start=None:
                         _fake_result(fam.name, table[fam.name][0], 5.0))
     monkeypatch.setattr(selection, "continue_fit", lambda measurement, fam, result, settings=None,
-                        progress=None, polish=True: replace(result, log_likelihood=table[fam.name][1]))
+                        progress=None, polish=True, quiet=True: replace(result, log_likelihood=table[fam.name][1]))
     monkeypatch.setattr(selection, "polish_fit", lambda measurement, fam, result, settings=None, progress=None, target_share=None, model=None: result)
     monkeypatch.setattr(selection, "refine_verification", lambda measurement, fam, result, factor=4: result)
     report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), list(table))
@@ -659,7 +688,10 @@ def test_all_families_on_the_two_lobe_wax_sample_agree_with_its_contours_on_reso
     # other family >= 8,300 behind in BIC; C-bar 0.009 and D_C 0.061 off (562 s): the truth's family
     # vmf+hg, left at its local optimum, was never polished. Since session 16 the race's local gains
     # owe the other kind's most general family a polish: vmf+hg (0.911 vmf:20.1 + 0.089 hg:-0.45)
-    # wins at -26,288 +- 297, 4,618 ahead in BIC; C-bar 0.008 and D_C 0.039 off (796 s)
+    # wins at -26,288 +- 297, 4,618 ahead in BIC; C-bar 0.008 and D_C 0.039 off (796 s). Session 22:
+    # with 3 response-surface rounds vmf+hg's polish stopped 4,900 below the truth's point and hg+hg won
+    # (D_C 0.060 off, 533 s); with at least 6, vmf+hg (0.905 vmf:21.6 + 0.095 hg:-0.38) wins at
+    # -25,030 +- 248, 7,133 ahead in BIC; C-bar 0.0065 and D_C 0.042 off (587 s)
     import json
 
     from acquisition.contour_report import measure_contours
