@@ -363,7 +363,13 @@ def _polish_contenders(measurement, families, results, entries, settings, n_pixe
     ``vmf+iso`` reached -31,579 and ``vmf+hg`` -26,928 +- 203 (D_C 0.029 off), ahead of the polished
     winner ``hg+hg`` (-28,598 +- 243, D_C 0.061 off), which no rival had been owed a polish against
     (its own polish was not kept). When a rival's polish puts its kind first, the other kind's
-    rivals are polished in turn (the same cap). Families of one kind
+    rivals are polished in turn (the same cap). A rival reported at its nested lobe's optimum
+    (:func:`_nested_floor`: its own fit ended below its lobe's) has that optimum as its best known
+    point, and its lobe is polished in its place (the kind's one polish): measured on the 256 x 256
+    soap benchmark truth (``hg:0.5``) with ``FitSettings.seed`` 3, ``vmf+vmf`` led the race and was
+    polished (-55,106 +- 56 at 7.68M photons); the HG kind's rival ``hg+vmf``, polished from its own
+    local optimum (24 s, 3,891 gained), stayed below ``hg``'s unpolished ``hg:0.4955`` (-55,178 +- 70),
+    and the wrong kind won, ``hg`` indistinguishable. Families of one kind
     differ by a second component (an isotropic or backward share), and their ranking at the
     polish's precision is the render noise's: polished, the one with an extra component fits that
     noise and wins by it (measured on that truth after the direction MIS, ``renderer.slab_tracer``:
@@ -399,6 +405,9 @@ def _polish_contenders(measurement, families, results, entries, settings, n_pixe
                 RACE_GAIN_FACTOR * 2.0 * gain + 2.0 * rival["delta_bic_stderr"])):
             break  # no gain: nothing unfair to make up for (a close call is refined instead)
         name = rival["family"]
+        lobe = rival.get("status", {}).get("nested_floor", {}).get("lobe")
+        if rival is not winner and lobe is not None and lobe not in polished:
+            name = lobe  # the rival's best known point is its nested lobe's optimum: that is polished
         before = results[name].log_likelihood
 
         def polish_progress(info, name=name):

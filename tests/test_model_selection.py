@@ -634,6 +634,35 @@ def test_the_other_kinds_most_general_family_is_its_rival_and_the_race_gains_owe
     assert report.best["family"] == "vmf+hg" and report.indistinguishable == []
 
 
+def test_a_rival_reported_at_its_nested_lobes_optimum_has_its_lobe_polished_in_its_place(monkeypatch):
+    # session 22, the 256 x 256 soap benchmark truth (hg:0.5) with seed 3, log L at 7.68M photons:
+    # vmf+vmf led the race and was polished (-55,106); the HG kind's most general refined family
+    # hg+vmf ended below hg (-55,178, unpolished), so it is reported at hg's optimum: polishing hg+vmf
+    # from its own local optimum left it there, and the wrong kind won. hg, the point that family's
+    # report stands on, is polished instead (-54,880) and wins
+    table = {"vmf+vmf": (-56_000.0, -55_150.0, 60.0, -55_106.0), "hg": (-55_500.0, -55_178.0, 70.0, -54_880.0),
+             "hg+vmf": (-57_000.0, -56_500.0, 80.0, -55_300.0), "vmf": (-58_500.0, -58_226.0, 277.0, None)}
+    polished = []
+
+    def polish_fit(measurement, fam, result, settings=None, progress=None, target_share=None, model=None):
+        if target_share is not None:  # a rival's scout (_scouted_polish): as far as the stand-in polish
+            return _scouted(replace(result, log_likelihood=table[fam.name][3]))
+        polished.append(fam.name)
+        return replace(result, log_likelihood=table[fam.name][3])
+
+    monkeypatch.setattr(selection, "global_fit", lambda measurement, fam, settings=None, progress=None, start=None:
+                        _fake_result(fam.name, table[fam.name][0], table[fam.name][2]))
+    monkeypatch.setattr(selection, "continue_fit", lambda measurement, fam, result, settings=None,
+                        progress=None, polish=True, quiet=True: replace(result, log_likelihood=table[fam.name][1]))
+    monkeypatch.setattr(selection, "polish_fit", polish_fit)
+    monkeypatch.setattr(selection, "refine_verification", lambda measurement, fam, result, factor=4: result)
+    report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), list(table))
+    assert polished == ["vmf+vmf", "hg"]
+    by_name = {e["family"]: e for e in report.families}
+    assert report.best["family"] == "hg" and by_name["hg"]["log_likelihood"] == -54_880.0
+    assert by_name["hg+vmf"]["status"]["nested_floor"]["lobe"] == "hg"
+
+
 def test_a_stage_with_no_likelihood_owes_no_gain_and_no_inf_reaches_the_report(monkeypatch):
     # vmf+iso's local stage ends with no likelihood (-inf: every render of its verification
     # failed): the difference to its global optimum is no gain to allow for (an infinite one would
