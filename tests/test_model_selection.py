@@ -45,6 +45,26 @@ def _run_race(monkeypatch, names, global_fit, continue_fit, refine_verification=
     return fit_families(load_measurement(SAMPLES / "soap_hg.dng"), list(names))
 
 
+def _race_and_polishes(monkeypatch, table: dict) -> tuple[FitReport, list[str]]:
+    """fit_families over ``table``'s families (name: global optimum's log L, local optimum's, their
+    error, polished log L), every stage a stand-in: (the report, the families fully polished in order)."""
+    polished = []
+
+    def polish_fit(measurement, fam, result, settings=None, progress=None, target_share=None, model=None):
+        if target_share is not None:  # a rival's scout (_scouted_polish): as far as the stand-in polish
+            return _scouted(replace(result, log_likelihood=table[fam.name][3]))
+        polished.append(fam.name)
+        return replace(result, log_likelihood=table[fam.name][3])
+
+    monkeypatch.setattr(selection, "global_fit", lambda measurement, fam, settings=None, progress=None, start=None:
+                        _fake_result(fam.name, table[fam.name][0], table[fam.name][2]))
+    monkeypatch.setattr(selection, "continue_fit", lambda measurement, fam, result, settings=None,
+                        progress=None, polish=True, quiet=True: replace(result, log_likelihood=table[fam.name][1]))
+    monkeypatch.setattr(selection, "polish_fit", polish_fit)
+    monkeypatch.setattr(selection, "refine_verification", lambda measurement, fam, result, factor=4: result)
+    return fit_families(load_measurement(SAMPLES / "soap_hg.dng"), list(table)), polished
+
+
 @pytest.fixture
 def stand_in_fits(monkeypatch):
     """fit_family and refine_verification replaced: log-likelihoods from a table; refining
@@ -612,21 +632,7 @@ def test_the_other_kinds_most_general_family_is_its_rival_and_the_race_gains_owe
     # (the race skips it)
     table = {"hg+hg": (-52_000.0, -28_598.0, 243.0, -28_598.0), "vmf+iso": (-48_000.0, -32_772.0, 552.0, -31_579.0),
              "vmf+hg": (-60_000.0, -35_852.0, 323.0, -26_928.0), "vmf": (-116_003.0, None, 2702.0, None)}
-    polished = []
-
-    def polish_fit(measurement, fam, result, settings=None, progress=None, target_share=None, model=None):
-        if target_share is not None:  # a rival's scout (_scouted_polish): as far as the stand-in polish
-            return _scouted(replace(result, log_likelihood=table[fam.name][3]))
-        polished.append(fam.name)
-        return replace(result, log_likelihood=table[fam.name][3])
-
-    monkeypatch.setattr(selection, "global_fit", lambda measurement, fam, settings=None, progress=None, start=None:
-                        _fake_result(fam.name, table[fam.name][0], table[fam.name][2]))
-    monkeypatch.setattr(selection, "continue_fit", lambda measurement, fam, result, settings=None,
-                        progress=None, polish=True, quiet=True: replace(result, log_likelihood=table[fam.name][1]))
-    monkeypatch.setattr(selection, "polish_fit", polish_fit)
-    monkeypatch.setattr(selection, "refine_verification", lambda measurement, fam, result, factor=4: result)
-    report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), list(table))
+    report, polished = _race_and_polishes(monkeypatch, table)
     by_name = {e["family"]: e for e in report.families}
     assert by_name["vmf"]["status"]["local"]["skipped"]
     assert by_name["vmf+hg"]["status"]["local"]["gain"] == pytest.approx(24_148.0)
@@ -642,21 +648,7 @@ def test_a_rival_reported_at_its_nested_lobes_optimum_has_its_lobe_polished_in_i
     # report stands on, is polished instead (-54,880) and wins
     table = {"vmf+vmf": (-56_000.0, -55_150.0, 60.0, -55_106.0), "hg": (-55_500.0, -55_178.0, 70.0, -54_880.0),
              "hg+vmf": (-57_000.0, -56_500.0, 80.0, -55_300.0), "vmf": (-58_500.0, -58_226.0, 277.0, None)}
-    polished = []
-
-    def polish_fit(measurement, fam, result, settings=None, progress=None, target_share=None, model=None):
-        if target_share is not None:  # a rival's scout (_scouted_polish): as far as the stand-in polish
-            return _scouted(replace(result, log_likelihood=table[fam.name][3]))
-        polished.append(fam.name)
-        return replace(result, log_likelihood=table[fam.name][3])
-
-    monkeypatch.setattr(selection, "global_fit", lambda measurement, fam, settings=None, progress=None, start=None:
-                        _fake_result(fam.name, table[fam.name][0], table[fam.name][2]))
-    monkeypatch.setattr(selection, "continue_fit", lambda measurement, fam, result, settings=None,
-                        progress=None, polish=True, quiet=True: replace(result, log_likelihood=table[fam.name][1]))
-    monkeypatch.setattr(selection, "polish_fit", polish_fit)
-    monkeypatch.setattr(selection, "refine_verification", lambda measurement, fam, result, factor=4: result)
-    report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), list(table))
+    report, polished = _race_and_polishes(monkeypatch, table)
     assert polished == ["vmf+vmf", "hg"]
     by_name = {e["family"]: e for e in report.families}
     assert report.best["family"] == "hg" and by_name["hg"]["log_likelihood"] == -54_880.0
