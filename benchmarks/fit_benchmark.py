@@ -11,8 +11,9 @@ noise is small next to what is measured. Written to
    |D_C - truth| against the fit's seconds (medians over ``--repeats``
    seeds). The issue's accuracy targets: 0.02 and 0.05.
 2. **All families** on a 256 x 256 soap acquisition at the default budget
-   of ``slabfit fit`` (issue 5's goal: under 60 s on 2 cores): seconds, the
-   winner, and whether it is the truth's family.
+   of ``slabfit fit`` (issue 5's goal: under 60 s on 2 cores), on the seeds
+   ``ALL_FAMILIES_SEEDS`` (the median seconds and each run's winner and C-bar
+   error), and the first run's winner's posterior.
 3. **Posterior coverage** (``--coverage N``): N fresh noise realisations of
    truths, each fitted and sampled (``fitting.posterior``); the fraction of
    95 % intervals of C-bar and D_C that cover the truth (goal >= 90 %), and
@@ -132,10 +133,9 @@ def all_families(folder: Path, photons: int = 30_000, evaluations: int = 40) -> 
                      "indistinguishable": run.indistinguishable, "load": _load(),
                      "per_family_seconds": {e["family"]: e["seconds"] for e in run.families}})
         print(f"all families, seed {seed}: {runs[-1]}", file=sys.stderr, flush=True)
-        if seed == ALL_FAMILIES_SEEDS[0]:
-            report = run
-    settings = FitSettings(photons=photons, global_evaluations=evaluations, local_evaluations=evaluations,
-                           seed=ALL_FAMILIES_SEEDS[0])
+        if seed == ALL_FAMILIES_SEEDS[0]:  # the first run's winner is sampled below, on its settings
+            report, first_settings = run, settings
+    settings = first_settings
     seconds = float(np.median([r["seconds"] for r in runs]))
     load = float(np.median([r["load"] for r in runs]))
     # the winner's posterior on the same 256 x 256 acquisition (issue 5's goal: under 5 minutes)
