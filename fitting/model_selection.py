@@ -39,6 +39,13 @@ HG's at g 0.95 is 15x vMF's at kappa 25). Measured on the ``wax_mix`` sample (tr
 630-750 (seed-to-seed spread 10,800 at 0.48M): one 16x verification left the HG-forward
 families' BIC differences thousands wide, and the luckiest of them led (the wrong kind won).
 
+A close call between families of the two forward kinds (HG or vMF) that answer alike (C-bar within
+``ALIKE_MEAN_COSINE``, D_C within ``ALIKE_D_C``, their renders' glows of one shape class:
+:func:`_alike`) is not refined: the simpler is named (:func:`_chosen`) and the other reported as
+indistinguishable (``FitReport.alike``). Refining could tell the two phase functions apart, not
+their appearance (Fig. 1a): on the soap benchmark truth ``hg`` and its mimic ``vmf+vmf`` took 46-69 s
+of 163-186 s to tell apart, by 577-945 in BIC.
+
 Every two-component family holds its forward lobe alone at ``w = 1`` (``Family.nested_lobe``),
 so its maximum likelihood is at least the lobe's. The single lobes' global stages run first and a
 two-component family's starts at its lobe's optimum (the first point of CRS2's population,
@@ -85,16 +92,16 @@ from typing import Callable
 import numpy as np
 
 from acquisition.measurement import Measurement
-from acquisition.shape import ShapeClass, back_trough, classify_contours
+from acquisition.shape import ShapeClass, classify_contours
 from renderer.phase.families import FAMILIES, Family, family
-from fitting.optimise import (POLISH_TARGET_SHARE, VERIFY_MAX_PHOTONS_FACTOR, VERIFY_PHOTONS_FACTOR,
-                              VERIFY_SEED_OFFSET, FitResult, FitSettings, ForwardModel, continue_fit, fit_family,
-                              global_fit, nested_start, polish_fit, quieter_verification, refine_verification,
-                              screened)
+from fitting.optimise import (POLISH_TARGET_SHARE, VERIFICATION_KEYS, VERIFY_MAX_PHOTONS_FACTOR,
+                              VERIFY_PHOTONS_FACTOR, VERIFY_SEED_OFFSET, FitResult, FitSettings, ForwardModel,
+                              continue_fit, fit_family, global_fit, nested_start, polish_fit, quieter_verification,
+                              refine_verification, screened)
 
 __all__ = ["FitReport", "fit_families", "predicted_shape", "DISTINGUISHABLE_BIC", "REFINE_ROUNDS", "REFINE_WORTH_SHARE",
            "RACE_MIN_REFINED", "RACE_GAIN_FACTOR", "RACE_QUIET_STDERRS", "COLLAPSED_SHARE", "POLISH_RIVALS_PER_KIND",
-           "RIVAL_SCOUT_SHARE"]
+           "RIVAL_SCOUT_SHARE", "ALIKE_MEAN_COSINE", "ALIKE_D_C"]
 
 #: BIC difference above which the data tell two families apart.
 DISTINGUISHABLE_BIC = 10.0
@@ -126,6 +133,18 @@ POLISH_RIVALS_PER_KIND = 1
 #: A rival's polish scouts first at this multiple of the polish's target render noise (a quarter of
 #: its photons, :func:`_scouted_polish`).
 RIVAL_SCOUT_SHARE = 4.0
+#: Two fits of different forward-lobe kinds answer alike (:func:`_alike`) when their C-bar and D_C
+#: differ by at most these and their glows have one shape class: the kind question (teardrop or
+#: apple, Sec. 3.2) then has one answer, and the appearance space (Sec. 7.1) one point to the
+#: accuracy a fit is held to (|C-bar - truth| <= 0.02, |D_C - truth| <= 0.05). The tolerances are
+#: those targets less the fit's own largest errors at the default budget (C-bar 0.005, D_C 0.02:
+#: ``benchmarks/results/fit.md``), so naming the simpler of two such fits keeps the answer within the
+#: targets whenever the other was. Measured on the 256 x 256 soap benchmark truth (``hg:0.5``): the
+#: polished ``vmf+vmf`` (0.80 ``vmf:2.58`` + 0.20 ``vmf:-0.06``; 0.88 ``vmf:2.53`` + 0.12 ``vmf:-1.42``)
+#: against ``hg`` C-bar 0.0037 / 0.0062 and D_C 0.027 / 0.0005 apart, both teardrops; told apart only
+#: by refining both to 7.68M photons (945 +- 159 and 577 +- 124 in BIC behind), 46-69 s of 163-186 s.
+ALIKE_MEAN_COSINE = 0.015
+ALIKE_D_C = 0.03
 #: A two-component family whose global optimum gives its second component at most this weight has
 #: collapsed onto its nested lobe; the race does not refine it (:func:`_race`).
 COLLAPSED_SHARE = 1e-3
@@ -150,7 +169,8 @@ class FitReport:
         standard error ``delta_bic_stderr``.
     indistinguishable : list of str
         Families within ``DISTINGUISHABLE_BIC`` plus twice ``delta_bic_stderr`` of the BIC leader,
-        and the leader itself when it is not the winner.
+        and the leader itself when it is not the winner. Those of the other forward kind that
+        answer alike the winner (:attr:`alike`) were not refined: more photons might tell them apart.
     shape_class : str or None
         The contours' class, when given.
     predicted_shape_class : str
@@ -181,6 +201,19 @@ class FitReport:
         """Families reported at their nested lobe's optimum (:func:`_nested_floor`): family -> lobe."""
         return {e["family"]: e["status"]["nested_floor"]["lobe"] for e in self.families
                 if "nested_floor" in e.get("status", {})}
+
+    @property
+    def alike(self) -> list:
+        """Indistinguishable families of the winner's other forward kind that answer alike (:func:`_alike`).
+
+        Their close calls with the winner were not refined (:func:`_undecided`): more photons could
+        tell the two phase functions apart, not their appearance or shape class.
+        """
+        best = next((e for e in self.families if e["family"] == self.best["family"]), None)
+        if best is None:
+            return []
+        return [e["family"] for e in self.families if e["family"] in self.indistinguishable
+                and e.get("has_vmf_forward_lobe") != best.get("has_vmf_forward_lobe") and _alike(e, best)]
 
     @property
     def noisy_best(self) -> float | None:
@@ -272,23 +305,22 @@ def predicted_shape(measurement: Measurement, fam: Family, entry: dict,
                     settings: FitSettings | None = None) -> ShapeClass:
     """The shape class of the glow that ``entry``'s phase function makes: its render's back trough.
 
-    The render (``VERIFY_PHOTONS_FACTOR`` x ``FitSettings.photons``, the verification's seed) is
-    sampled on the measurement's grid and classified by the rule that classifies the photograph
-    (``acquisition.shape.back_trough``, which decides whenever it is computed): the prediction and
-    the contours answer the same question of the same kind of image. A forward vMF lobe *can* give
-    an apple (Sec. 3.2) but need not: mixed with a backward lobe the trough fills in. Measured:
-    the ``wax_mix`` sample (``0.9*vmf:25+0.1*hg:-0.3``) has no trough (teardrop, confidence 0.88),
-    which a rule by family ("apple" for every forward vMF lobe) called a disagreement when its
-    true family won; the shape calibration found every apple of 12 in renders of 150,000 photons
-    and a trough in none of 104 teardrops (``acquisition/data/shape_calibration.json``).
+    ``fitting.optimise.ForwardModel.shape`` of the entry's verification render, which the verification
+    recorded (``status["predicted_shape"]``); an entry without one (a fit never verified, or given
+    by its parameters alone) is rendered with ``VERIFY_PHOTONS_FACTOR`` x ``FitSettings.photons``
+    on the verification's seed. A forward vMF lobe *can* give an apple (Sec. 3.2) but need not:
+    mixed with a backward lobe the trough fills in. Measured: the ``wax_mix`` sample
+    (``0.9*vmf:25+0.1*hg:-0.3``) has no trough (teardrop, confidence 0.88), which a rule by family
+    ("apple" for every forward vMF lobe) called a disagreement when its true family won.
     """
+    recorded = entry.get("status", {}).get("predicted_shape")
+    if recorded is not None:
+        return classify_contours([], recorded["back_trough"])
     settings = settings or FitSettings()
     model = ForwardModel(measurement, fam)
     values = np.array([entry["parameters"][n] for n in fam.names])
-    render = model.render(values, VERIFY_PHOTONS_FACTOR * settings.photons, settings.seed + VERIFY_SEED_OFFSET)
-    image, variance = measurement.cells_from_render(render.radiance, render.stderr**2, render.batch_radiance)
-    trough = back_trough(image, measurement.registration, measurement.pixel_pitch_mm, variance)
-    return classify_contours([], trough)
+    return model.shape(model.render(values, VERIFY_PHOTONS_FACTOR * settings.photons,
+                                    settings.seed + VERIFY_SEED_OFFSET))
 
 
 def _nested_start(families: dict, results: dict, name: str):
@@ -324,8 +356,7 @@ def _nested_floor(results: dict, families: dict) -> dict:
         fam = families[name]
         values = _nested_start(families, results, name)
         own_log_likelihood = own.log_likelihood if math.isfinite(own.log_likelihood) else None  # JSON: no inf
-        status = {**own.status, **{k: at.status[k] for k in ("verification_photons", "verification_seed",
-                                                               "entry_shift") if k in at.status},
+        status = {**own.status, **{k: at.status[k] for k in VERIFICATION_KEYS if k in at.status},
                   "nested_floor": {"lobe": lobe, "own_log_likelihood": own_log_likelihood, "own_phase": own.phase}}
         out[name] = replace(at, family=name, parameters={n: float(v) for n, v in zip(fam.names, values)},
                             phase=fam.phase(values).to_spec(), nfev=own.nfev, seconds=own.seconds,
@@ -480,6 +511,11 @@ def _chosen(entries: list[dict], families: dict) -> dict:
     (``tests/test_model_selection.py``): ``hg+iso``, 4,000 in log L behind ``vmf+hg`` by its own
     estimate, won as the simplest within the noise of a noisy ``hg+hg``.
 
+    Across the kinds, a close family that answers alike (:func:`_alike`: C-bar and D_C within
+    ``ALIKE_MEAN_COSINE`` and ``ALIKE_D_C``, one shape class) and has fewer parameters is chosen
+    over that choice: the kind's question has one answer there, and the one-standard-error rule
+    applies as within a kind (Fig. 1a: different phase functions, one appearance).
+
     .. [Hastie2009] T. Hastie, R. Tibshirani and J. Friedman, *The Elements of Statistical
        Learning*, 2nd ed., Springer, 2009.
     """
@@ -490,7 +526,11 @@ def _chosen(entries: list[dict], families: dict) -> dict:
     bar = min((e["bic"] for e in entries if families[e["family"]].has_vmf_forward_lobe != kind), default=math.inf)
     same = [e for e in entries if e is leader or (e["family"] in close and e["bic"] <= bar
                                                   and families[e["family"]].has_vmf_forward_lobe == kind)]
-    return min(same, key=lambda e: (families[e["family"]].dimension, e["bic"]))
+    choice = min(same, key=lambda e: (families[e["family"]].dimension, e["bic"]))
+    # a close family of the other kind that answers alike (:func:`_alike`): the kind is no question
+    alike = [e for e in entries if e["family"] in close and families[e["family"]].has_vmf_forward_lobe != kind
+             and _alike(e, choice)]
+    return min([choice, *alike], key=lambda e: (families[e["family"]].dimension, e["bic"]))
 
 
 def _undecided(entries: list[dict], families: dict) -> list[str]:
@@ -500,8 +540,12 @@ def _undecided(entries: list[dict], families: dict) -> list[str]:
     be told apart from it as the worse (or, rarely, jump ahead of it by twice the error); it is
     reported as indistinguishable unrefined, the conservative answer, and its 64x render (3.6 s on
     the 256 x 256 soap benchmark truth, where ``hg+vmf`` trailed the polished ``hg`` within the
-    noise) is saved. Close families of the other kind, with fewer or as many parameters, or ahead
-    of the winner (the leader when the winner is a simpler family) are refined.
+    noise) is saved. A close family of the other kind that answers alike (:func:`_alike`) is not
+    refined either: refined, it could only change which of two phase functions of one appearance
+    and one shape class is named (the winner is the simpler, :func:`_chosen`, and the other is
+    reported as indistinguishable, ``FitReport.alike``). Other close families of the other kind,
+    with fewer or as many parameters, or ahead of the winner (the leader when the winner is a
+    simpler family) are refined.
     """
     winner = _chosen(entries, families)
     kind, dimension = families[winner["family"]].has_vmf_forward_lobe, families[winner["family"]].dimension
@@ -510,8 +554,20 @@ def _undecided(entries: list[dict], families: dict) -> list[str]:
         fam = families[e["family"]]
         if fam.has_vmf_forward_lobe == kind and fam.dimension > dimension and e["bic"] >= winner["bic"]:
             continue
+        if fam.has_vmf_forward_lobe != kind and _alike(e, winner):
+            continue
         undecided.append(e["family"])
     return undecided
+
+
+def _alike(entry: dict, other: dict) -> bool:
+    """Whether two fits answer alike: C-bar within ``ALIKE_MEAN_COSINE``, D_C within ``ALIKE_D_C``,
+    and their verification renders' glows of one shape class (``status["predicted_shape"]``; a fit
+    without one is not alike any)."""
+    shapes = [e.get("status", {}).get("predicted_shape", {}).get("shape_class") for e in (entry, other)]
+    return (shapes[0] is not None and shapes[0] == shapes[1]
+            and abs(entry["mean_cosine"] - other["mean_cosine"]) <= ALIKE_MEAN_COSINE
+            and abs(entry["D_C"] - other["D_C"]) <= ALIKE_D_C)
 
 
 def _to_refine(entries: list[dict], families: dict, close: list[str], results: dict, cap: int) -> list[str]:

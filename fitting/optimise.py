@@ -83,6 +83,7 @@ from scipy import ndimage, optimize
 from scipy.stats import qmc
 
 from acquisition.measurement import Measurement
+from acquisition.shape import ShapeClass, back_trough, classify_contours
 from renderer.phase.families import Family
 from renderer.phase.families import family as family_by_name
 from fitting.entry_point import MIN_SIGMA_PX, profile_entry_shift
@@ -96,7 +97,8 @@ from renderer.slab_tracer import TracerSettings, render_slab
 __all__ = ["FitResult", "FitSettings", "fit_family", "global_fit", "continue_fit", "ForwardModel", "verify_fit",
            "refine_verification", "polish_fit", "nested_start", "screen_and_race", "screened", "response_surface_polish",
            "surface_design_points", "band_polish_photons", "BAND_POLISH_STDERR", "VERIFY_PHOTONS_FACTOR",
-           "VERIFY_SEED_OFFSET", "verify_quietly", "quieter_verification", "VERIFY_STDERR_FACTOR", "VERIFY_MAX_PHOTONS_FACTOR"]
+           "VERIFY_SEED_OFFSET", "VERIFICATION_KEYS", "verify_quietly", "quieter_verification",
+           "VERIFY_STDERR_FACTOR", "VERIFY_MAX_PHOTONS_FACTOR"]
 
 _NLOPT_MESSAGES = {
     nlopt.SUCCESS: "success", nlopt.STOPVAL_REACHED: "stopval reached",
@@ -290,6 +292,9 @@ VERIFY_SEED_OFFSET = 1000
 #: would take every one of its fits to the cap, 16 s each; the close calls are refined anyway).
 VERIFY_STDERR_FACTOR = 8.0
 VERIFY_MAX_PHOTONS_FACTOR = 256
+#: The keys of ``FitResult.status`` that a verification (:func:`verify_fit`) writes: they describe
+#: its render, and go with the log-likelihood they came with.
+VERIFICATION_KEYS = ("verification_photons", "verification_seed", "entry_shift", "predicted_shape")
 #: :func:`global_fit`'s verification: photons (multiples of ``FitSettings.photons``) and seed offset
 #: (a render's photons are the first of a larger render's with the same seed: a new seed, so the
 #: two verifications are independent).
@@ -479,6 +484,20 @@ class ForwardModel:
         self.renders += 1
         self._last = (values.copy(), int(photons), int(seed), render)
         return render
+
+    def shape(self, render) -> ShapeClass:
+        """The shape class of a render's glow, by the rule that classifies the photograph.
+
+        The render is sampled on the measurement's grid (``Measurement.cells_from_render``, with its
+        variance) and its back trough decides (``acquisition.shape.back_trough``, which decides
+        whenever it is computed): the prediction and the contours answer the same question of the
+        same kind of image. The shape calibration found every apple of 12 in renders of 150,000
+        photons and a trough in none of 104 teardrops (``acquisition/data/shape_calibration.json``);
+        a verification has 120,000 (a global optimum's) to 7.68M photons.
+        """
+        m = self.measurement
+        image, variance = m.cells_from_render(render.radiance, render.stderr**2, render.batch_radiance)
+        return classify_contours([], back_trough(image, m.registration, m.pixel_pitch_mm, variance))
 
     def cells(self, render) -> tuple[np.ndarray, np.ndarray | None]:
         """A render on the measurement's grid as its likelihood compares it: (image, variance).
@@ -702,9 +721,8 @@ def _kept_polish(model: ForwardModel, before: FitResult, after: FitResult) -> Fi
         return replace(after, seconds=seconds, status={**after.status, "polish": record})
     record["message"] = (f"{record.get('message', '')}; not kept: its start scores {difference:.0f} higher "
                          f"(more than 2 se of the difference, {margin:.0f})")
-    verified = ("verification_photons", "verification_seed", "entry_shift")
-    status = {**{k: v for k, v in after.status.items() if k not in verified},
-              **{k: before.status[k] for k in verified if k in before.status}, "polish": record}
+    status = {**{k: v for k, v in after.status.items() if k not in VERIFICATION_KEYS},
+              **{k: before.status[k] for k in VERIFICATION_KEYS if k in before.status}, "polish": record}
     return replace(before, nfev=after.nfev + int(rendered), seconds=seconds, success=after.success, status=status)
 
 
@@ -977,14 +995,19 @@ def verify_fit(model: ForwardModel, result: FitResult, photons: int, seed: int,
 
     The render's seed differs from the search's, its weights are the data's variance alone (the
     same for every family: model selection compares these), and the reported
-    ``log_likelihood_stderr`` is its Monte Carlo error. ``nfev`` counts the render;
-    ``seconds`` grows by the time spent (or is the time since ``started``).
+    ``log_likelihood_stderr`` is its Monte Carlo error. ``status["predicted_shape"]`` is the
+    shape class of the render's glow (:meth:`ForwardModel.shape`), so that model selection knows each
+    verified fit's class without rendering it again. ``nfev`` counts the render; ``seconds``
+    grows by the time spent (or is the time since ``started``).
     """
     t0 = time.perf_counter()
     values = np.array([result.parameters[n] for n in model.family.names])
     renders = model.renders
     like, render = model.score(values, int(photons), int(seed), weighted=False)
-    status = dict(result.status, verification_photons=int(photons), verification_seed=int(seed))
+    shape = model.shape(render)
+    status = dict(result.status, verification_photons=int(photons), verification_seed=int(seed),
+                  predicted_shape={"shape_class": shape.shape_class, "confidence": float(shape.confidence),
+                                   "back_trough": shape.back_trough})
     if model.entry_sigma_px > MIN_SIGMA_PX and len(like.nuisance) >= 3:
         # the entry point fitted with the phase function (fitting.entry_point), grid pixels
         status["entry_shift"] = [float(v) for v in like.nuisance[-2:]]

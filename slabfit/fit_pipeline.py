@@ -145,11 +145,14 @@ def noisy_best_message(share: float, photons: int) -> str:
 
 
 def race_notes(report) -> list[str]:
-    """Sentences on the families the race left unrefined or reported at their lobe's optimum.
+    """Sentences on the families the race left unrefined, reported at their lobe's optimum, or that
+    answer alike the winner (``FitReport.alike``).
 
     Each family is named once: one whose global optimum was its lobe alone (not refined, and so
     at its lobe's optimum) is listed with the families at their lobe's optimum.
     """
+    from fitting.model_selection import ALIKE_D_C, ALIKE_MEAN_COSINE
+
     notes = []
     not_refined = [name for name in report.not_refined if name not in report.at_nested_lobe]
     if not_refined:
@@ -157,6 +160,10 @@ def race_notes(report) -> list[str]:
     if report.at_nested_lobe:
         notes.append("at their single lobe's optimum (w = 1; their own fits found no better mixture): "
                      + ", ".join(f"{name} ({lobe})" for name, lobe in report.at_nested_lobe.items()))
+    if report.alike:
+        notes.append(f"answering alike {report.best['family']} (C-bar within {ALIKE_MEAN_COSINE:g}, D_C within "
+                     f"{ALIKE_D_C:g}, the same shape class), so not verified again to tell them apart: "
+                     + ", ".join(report.alike))
     return notes
 
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from types import SimpleNamespace
 
+from acquisition.shape import ShapeClass
 from fitting.likelihood import LikelihoodResult
 from fitting.optimise import ForwardModel
 
@@ -33,5 +34,6 @@ class AnalyticRenders(ABC):
         return LikelihoodResult(log_likelihood=value, scale=1.0, chi2=-2 * value, n_pixels=1000), SimpleNamespace(skipped=())
 
     def install(self, monkeypatch) -> None:
-        """Put :meth:`score` in the model's place."""
+        """Put :meth:`score` in the model's place, and a shape class for its renders: "unknown" (no glow)."""
         monkeypatch.setattr(self.model, "score", self.score)
+        monkeypatch.setattr(self.model, "shape", lambda render: ShapeClass("unknown", 0.5, None, []))

@@ -484,15 +484,21 @@ def test_a_larger_family_of_the_winners_kind_trailing_within_the_noise_is_not_re
         assert "hg+iso" in report.indistinguishable
 
 
-def _refinement_run(monkeypatch, table) -> tuple[list[str], FitReport]:
+def _refinement_run(monkeypatch, table, answers=None) -> tuple[list[str], FitReport]:
     """fit_families over ``table`` (name: (log L, se, verification photons)) with stand-in fits; a
-    refinement halves the error and quadruples the photons, the log-likelihood unchanged."""
+    refinement halves the error and quadruples the photons, the log-likelihood unchanged.
+    ``answers`` (name: (C-bar, D_C, the render's shape class)) gives stand-ins their appearance."""
     refined = []
 
     def fit_family(measurement, fam, settings=None, progress=None, polish=True, start=None):
         value, stderr, photons = table[fam.name]
         result = _fake_result(fam.name, value, stderr)
-        return replace(result, status={**result.status, "verification_photons": photons})
+        result = replace(result, status={**result.status, "verification_photons": photons})
+        if answers is not None:
+            mean_cosine, d_c, shape = answers[fam.name]
+            result = replace(result, mean_cosine=mean_cosine, D_C=d_c, status={**result.status, "predicted_shape": {
+                "shape_class": shape, "confidence": 0.9, "back_trough": 1.0 if shape == "apple" else 0.0}})
+        return result
 
     def refine_verification(measurement, fam, result, factor=4):
         refined.append(fam.name)
@@ -532,6 +538,63 @@ def test_a_close_call_with_no_refinement_that_would_decide_it_refines_by_varianc
                                                    "vmf+vmf": (-1300.0, 340.0, 480_000)})
     assert refined == ["vmf+vmf", "hg", "vmf+vmf"]
     assert report.indistinguishable == []
+
+
+@pytest.mark.parametrize("mimic, alike", [
+    ((0.4949, 1.3863, "teardrop"), True),  # the polished vmf+vmf of the soap benchmark truth, seed 1
+    ((0.4949, 1.3500, "teardrop"), False),  # D_C 0.063 from hg's
+    ((0.4700, 1.4129, "teardrop"), False),  # C-bar 0.029 from hg's
+    ((0.4949, 1.3863, "apple"), False),  # the other shape class
+])
+def test_a_close_call_between_the_kinds_that_answer_alike_is_not_refined_and_the_simpler_is_named(
+        monkeypatch, mimic, alike):
+    # vmf+vmf leads hg by 100 in log L, errors 300 each: within the noise. hg's answer: C-bar 0.4986,
+    # D_C 1.4129 (hg:0.4986), a teardrop. Alike (C-bar within 0.015, D_C within 0.03, one shape class),
+    # more photons could tell the two phase functions apart but not their appearance: hg, the simpler,
+    # is named and vmf+vmf reported as indistinguishable, unrefined. Otherwise the close call is refined
+    # and the leader, of the other kind, stays the winner.
+    from slabfit.fit_pipeline import race_notes
+
+    refined, report = _refinement_run(monkeypatch, {"hg": (-1000.0, 300.0, 480_000),
+                                                   "vmf+vmf": (-900.0, 300.0, 480_000)},
+                                      answers={"hg": (0.4986, 1.4129, "teardrop"), "vmf+vmf": mimic})
+    assert report.families[0]["family"] == "vmf+vmf"  # the BIC order is kept
+    assert report.indistinguishable == ["vmf+vmf" if alike else "hg"]
+    if alike:
+        assert refined == []
+        assert report.best["family"] == "hg"
+        assert report.alike == ["vmf+vmf"]
+        assert any("answering alike hg" in note and note.endswith("vmf+vmf") for note in race_notes(report))
+    else:
+        assert "hg" in refined and "vmf+vmf" in refined
+        assert report.best["family"] == "vmf+vmf"
+        assert report.alike == []
+    assert FitReport.from_json(report.to_json()).alike == report.alike
+
+
+def test_the_winners_shape_class_is_its_verification_renders_not_a_second_render(monkeypatch):
+    # the verification records its render's class (fitting.optimise.ForwardModel.shape); the prediction
+    # reads it back rather than tracing the same render again (same photons and seed), and agrees
+    # with the prediction rendered afresh
+    from dataclasses import asdict
+
+    import fitting.optimise as optimise
+    from fitting.optimise import VERIFY_PHOTONS_FACTOR, VERIFY_SEED_OFFSET, ForwardModel, verify_fit
+
+    measurement = load_measurement(SAMPLES / "wax_vmf.dng")  # truth vmf:10: an apple
+    fam = family("vmf")
+    settings = FitSettings()
+    verified = verify_fit(ForwardModel(measurement, fam), _fake_result("vmf", 0.0, 0.0, [10.0]),
+                          VERIFY_PHOTONS_FACTOR * settings.photons, settings.seed + VERIFY_SEED_OFFSET)
+    traced = []
+    real = optimise.render_slab
+    monkeypatch.setattr(optimise, "render_slab", lambda *args, **kwargs: traced.append(1) or real(*args, **kwargs))
+    recorded = selection.predicted_shape(measurement, fam, asdict(verified))
+    assert traced == []
+    fresh = selection.predicted_shape(measurement, fam, {"parameters": verified.parameters})
+    assert traced == [1]
+    assert recorded.shape_class == fresh.shape_class == "apple"
+    assert recorded.back_trough == pytest.approx(fresh.back_trough, rel=1e-6)
 
 
 def test_a_family_at_its_nested_lobes_optimum_is_refined_through_its_lobes_render(monkeypatch):
