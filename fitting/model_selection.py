@@ -413,6 +413,8 @@ def _polish_contenders(measurement, families, results, entries, settings, n_pixe
     Families polished before (``status["polish_gain"]``, the log-likelihood their polish gained,
     0 when their renders were quiet enough) are not polished again; their gains count. The winner
     is always polished, of a polished kind or not (a refined ranking may put an unpolished one first).
+    The first polished is the winner or a simpler family of the other kind the data cannot tell
+    from it (:func:`_first_polished`).
     """
     polished = {name for name, r in results.items() if "polish_gain" in r.status}
     # both are finite: _race records no non-finite local gain, and polish gains are made finite below
@@ -420,6 +422,8 @@ def _polish_contenders(measurement, families, results, entries, settings, n_pixe
                + [r.status.get("local", {}).get("gain", 0.0) for r in results.values()], default=0.0)
     for _ in range(len(entries)):
         winner = _chosen(entries, families)
+        if not polished:
+            winner = _first_polished(entries, families, winner)
         kind = families[winner["family"]].has_vmf_forward_lobe
         rivals_polished = sum(families[name].has_vmf_forward_lobe != kind for name in polished)
         contenders = [e for e in entries if e["family"] not in polished
@@ -459,6 +463,29 @@ def _polish_contenders(measurement, families, results, entries, settings, n_pixe
     return entries
 
 
+def _first_polished(entries: list[dict], families: dict, winner: dict) -> dict:
+    """The family polished first (:func:`_polish_contenders`): the simplest of the winner and the
+    families of the other forward kind with fewer parameters that the data cannot tell from the
+    leader (:func:`_too_close`).
+
+    Which of such a pair leads before the polishes is the local stages' render noise, and the
+    first polished is polished in full where the other, its rival, scouts first
+    (:func:`_scouted_polish`): the simpler goes first, so that a complex mimic that answers alike
+    it (:func:`_alike`) is scouted rather than polished in full. Measured on the 256 x 256 soap
+    benchmark truth (``hg:0.5``, seed 1, session 25): ``vmf+vmf`` led the race, 968 in BIC ahead of
+    ``hg`` (the difference's error ~1,000), was polished in full first (28 s: 18 renders at 510k
+    photons, 4 parameters) and lost 70 in log L; ``hg``'s polish then gained 700 and won. Either
+    way round, the one behind after the first polish is polished as a rival, in full unless its
+    scout leaves it beyond reach or alike the winner with no gain told from the noise; one still
+    ahead is the winner and polished in full.
+    """
+    close = set(_too_close(entries))
+    kind, dimension = families[winner["family"]].has_vmf_forward_lobe, families[winner["family"]].dimension
+    simpler = [e for e in entries if e["family"] in close and families[e["family"]].has_vmf_forward_lobe != kind
+               and families[e["family"]].dimension < dimension]
+    return min([winner, *simpler], key=lambda e: (families[e["family"]].dimension, e["bic"]))
+
+
 def _scouted_polish(measurement, fam, result, winner: dict, settings, n_pixels: int, progress):
     """A rival's polish (:func:`_polish_contenders`): a scout first, the full polish if it comes within reach.
 
@@ -471,6 +498,17 @@ def _scouted_polish(measurement, fam, result, winner: dict, settings, n_pixels: 
     reach, the full polish continues from the scout's end. Measured on the 256 x 256 soap benchmark
     truth (``hg:0.5``, session 20): the rival ``vmf+vmf``'s full polish (14 renders at 544k
     photons, 24 s) gained 114 in log L and left it 737 behind the polished ``hg``.
+
+    Nor is a scout polished in full that answers alike the winner (:func:`_alike`) and gained no
+    more than twice its gain's Monte Carlo error: a scout that found no gain it could tell from the
+    noise leaves the full polish little to find (the reach above allows it twice the scout's gain),
+    and a rival alike the winner within the noise is not refined either
+    (:func:`_undecided`): its polish could change which of two phase functions of one appearance is
+    named, not the appearance. Measured on that truth (session 25, seed 3): ``vmf+vmf``'s scout and
+    full polish gained 66 in log L together (errors 373 and 560 at 480k photons), ending C-bar 0.0045
+    and D_C 0.008 from the polished ``hg``, teardrops both; the full polish took ~25 s of 117 s.
+    A rival the data favour gains far more: ``wax_mix``'s ``vmf+hg`` gained 8,900
+    (:func:`_polish_contenders`).
     """
     before = result.log_likelihood
     model = ForwardModel(measurement, fam)  # one model: the full polish reuses the scout's probe render
@@ -483,11 +521,16 @@ def _scouted_polish(measurement, fam, result, winner: dict, settings, n_pixels: 
     behind_bic = _bic(scout.log_likelihood, fam, n_pixels) - winner["bic"]
     reach = RACE_GAIN_FACTOR * 2.0 * max(gained, 0.0) + 2.0 * _delta_bic_stderr(
         scout.log_likelihood_stderr, winner["log_likelihood_stderr"])
+    noise = 2.0 * math.hypot(scout.log_likelihood_stderr, result.log_likelihood_stderr)
+    why = None
     if behind_bic > reach:
-        record = {**scout.status["polish"], "scout": True,
-                  "message": f"{scout.status['polish'].get('message', '')}; scout at "
-                             f"{RIVAL_SCOUT_SHARE:g}x the target render noise: {behind_bic:.0f} behind "
-                             f"the winner in BIC, beyond the full polish's reach ({reach:.0f})"}
+        why = f"{behind_bic:.0f} behind the winner in BIC, beyond the full polish's reach ({reach:.0f})"
+    elif behind_bic > 0.0 and gained <= noise and _alike(asdict(scout), winner):
+        why = (f"answers alike the winner {winner['family']} and gained {gained:.0f} in log L, within twice "
+               f"the gain's Monte Carlo error ({noise:.0f}): not worth a full polish")
+    if why is not None:
+        record = {**scout.status["polish"], "scout": True, "message": f"{scout.status['polish'].get('message', '')}; "
+                  f"scout at {RIVAL_SCOUT_SHARE:g}x the target render noise: {why}"}
         return replace(scout, status={**scout.status, "polish": record})
     full = polish_fit(measurement, fam, scout, settings, progress=progress, model=model)
     return replace(full, status={**full.status, "polish": {**full.status.get("polish", {}), "scouted": True}})

@@ -398,6 +398,78 @@ def test_a_rivals_scout_decides_whether_its_full_polish_is_worth_it(monkeypatch,
         assert "beyond the full polish's reach" in vmf["status"]["polish"]["message"]
 
 
+@pytest.mark.parametrize("vmf_shape, full", [("teardrop", False), ("apple", True)])
+def test_a_rivals_scout_that_answers_alike_the_winner_and_gained_within_the_noise_is_not_polished_in_full(
+        monkeypatch, vmf_shape, full):
+    # hg's polish gains 100 (-1000 -> -900), which owes vmf (-1100) a polish. Its scout reaches -1080,
+    # a gain of 20 with errors of 100 (2 x hypot(100, 100) = 283: no gain told from the noise), 360
+    # behind in BIC, within the scout's reach (2 x 2 x 20 + 2 x 283 = 646). C-bar 0.005 and D_C 0.01
+    # from hg: with hg's teardrop it answers alike hg and is reported at the scout's end (hg named);
+    # with an apple it does not, and the full polish follows (-880: vmf ahead)
+    calls = []
+
+    def shaped(result, shape_class, mean_cosine):
+        shape = {"shape_class": shape_class, "confidence": 0.9, "back_trough": None}
+        return replace(result, mean_cosine=mean_cosine, D_C=1.4 + 2 * (mean_cosine - 0.5),
+                       status={**result.status, "predicted_shape": shape})
+
+    def polish_fit(measurement, fam, result, settings=None, progress=None, target_share=None, model=None):
+        calls.append((fam.name, target_share))
+        if fam.name == "hg":
+            return replace(result, log_likelihood=-900.0, status={**result.status, "polish": {"method": "bobyqa"}})
+        if target_share is not None:
+            return _scouted(replace(result, log_likelihood=-1080.0))
+        return replace(result, log_likelihood=-880.0, status={**result.status, "polish": {"method": "bobyqa"}})
+
+    def fit_family(measurement, fam, settings=None, progress=None, polish=True, start=None):
+        result = _fake_result(fam.name, {"hg": -1000.0, "vmf": -1100.0}[fam.name], 100.0)
+        return shaped(result, "teardrop", 0.5) if fam.name == "hg" else shaped(result, vmf_shape, 0.505)
+
+    monkeypatch.setattr(selection, "fit_family", fit_family)
+    monkeypatch.setattr(selection, "polish_fit", polish_fit)
+    monkeypatch.setattr(selection, "refine_verification", lambda measurement, fam, result, factor=4: result)
+    report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), ["hg", "vmf"])
+    scout_share = selection.RIVAL_SCOUT_SHARE * selection.POLISH_TARGET_SHARE
+    assert calls == [("hg", None), ("vmf", scout_share)] + ([("vmf", None)] if full else [])
+    vmf = next(e for e in report.families if e["family"] == "vmf")
+    if full:
+        assert report.best["family"] == "vmf" and vmf["status"]["polish"]["scouted"]
+    else:
+        assert report.best["family"] == "hg" and vmf["status"]["polish"]["scout"]
+        assert vmf["log_likelihood"] == -1080.0 and "answers alike the winner hg" in vmf["status"]["polish"]["message"]
+        assert report.alike == ["vmf"]
+
+
+@pytest.mark.parametrize("stderr, calls", [(300.0, [("hg", None), ("vmf+vmf", "scout")]), (10.0, [("vmf+vmf", None)])])
+def test_a_simpler_family_of_the_other_kind_within_the_noise_of_the_leader_is_polished_first(monkeypatch, stderr,
+                                                                                              calls):
+    # vmf+vmf leads hg by 173 in BIC (-900 against -1000 in log L, 3 more parameters at log n 9.1),
+    # D_C 0.035 apart (not alike: the winner is vmf+vmf). With errors of 300 (2 se of the difference:
+    # 849) the data cannot tell them apart: hg, the simpler, is polished first (-850), and vmf+vmf,
+    # its rival, scouts (-895, D_C 0.01 from hg's: no gain told from the noise, alike hg) and is not
+    # polished in full. With errors of 10 hg is told apart: vmf+vmf is
+    # polished first (-880), and hg, 212 behind, is beyond 2 x 2 x 20 + 2 se of a rival's reach
+    seen = []
+
+    def polish_fit(measurement, fam, result, settings=None, progress=None, target_share=None, model=None):
+        seen.append((fam.name, None if target_share is None else "scout"))
+        moved = {"hg": -850.0, "vmf+vmf": -895.0 if target_share is not None else -880.0}[fam.name]
+        return _scouted(replace(result, log_likelihood=moved, D_C=1.41 if fam.name == "hg" else 1.40))
+
+    def fit_family(measurement, fam, settings=None, progress=None, polish=True, start=None):
+        result = _fake_result(fam.name, {"hg": -1000.0, "vmf+vmf": -900.0}[fam.name], stderr)
+        shape = {"shape_class": "teardrop", "confidence": 0.9, "back_trough": None}
+        return replace(result, mean_cosine=0.5 if fam.name == "hg" else 0.495, D_C=1.41 if fam.name == "hg" else 1.375,
+                       status={**result.status, "predicted_shape": shape})
+
+    monkeypatch.setattr(selection, "fit_family", fit_family)
+    monkeypatch.setattr(selection, "polish_fit", polish_fit)
+    monkeypatch.setattr(selection, "refine_verification", lambda measurement, fam, result, factor=4: result)
+    report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), ["hg", "vmf+vmf"])
+    assert seen == calls
+    assert report.best["family"] == ("hg" if stderr == 300.0 else "vmf+vmf")
+
+
 def test_a_rival_is_not_polished_when_the_winners_polish_gained_nothing(stand_in_fits):
     # hg's polish (the stand-in) gains nothing: vmf, within the noise of it, is refined, not polished
     report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), ["hg", "vmf"])
@@ -703,16 +775,21 @@ def test_the_other_kinds_most_general_family_is_its_rival_and_the_race_gains_owe
     assert report.best["family"] == "vmf+hg" and report.indistinguishable == []
 
 
-def test_a_rival_reported_at_its_nested_lobes_optimum_has_its_lobe_polished_in_its_place(monkeypatch):
+@pytest.mark.parametrize("hg_local, order", [(-55_400.0, ["vmf+vmf", "hg"]), (-55_178.0, ["hg", "vmf+vmf"])])
+def test_a_rival_reported_at_its_nested_lobes_optimum_has_its_lobe_polished_in_its_place(monkeypatch, hg_local,
+                                                                                          order):
     # session 22, the 256 x 256 soap benchmark truth (hg:0.5) with seed 3, log L at 7.68M photons:
     # vmf+vmf led the race and was polished (-55,106); the HG kind's most general refined family
     # hg+vmf ended below hg (-55,178, unpolished), so it is reported at hg's optimum: polishing hg+vmf
     # from its own local optimum left it there, and the wrong kind won. hg, the point that family's
-    # report stands on, is polished instead (-54,880) and wins
-    table = {"vmf+vmf": (-56_000.0, -55_150.0, 60.0, -55_106.0), "hg": (-55_500.0, -55_178.0, 70.0, -54_880.0),
+    # report stands on, is polished instead (-54,880) and wins. With hg's local optimum at -55,400
+    # (473 behind in BIC, beyond 10 + 2 se = 379) vmf+vmf is polished first and hg as its rival's
+    # lobe; at session 22's -55,178 the data cannot tell hg from the leader, and hg, the simpler, is
+    # polished first (selection._first_polished), then vmf+vmf as its rival: hg wins either way
+    table = {"vmf+vmf": (-56_000.0, -55_150.0, 60.0, -55_106.0), "hg": (-55_500.0, hg_local, 70.0, -54_880.0),
              "hg+vmf": (-57_000.0, -56_500.0, 80.0, -55_300.0), "vmf": (-58_500.0, -58_226.0, 277.0, None)}
     report, polished = _race_and_polishes(monkeypatch, table)
-    assert polished == ["vmf+vmf", "hg"]
+    assert polished == order
     by_name = {e["family"]: e for e in report.families}
     assert report.best["family"] == "hg" and by_name["hg"]["log_likelihood"] == -54_880.0
     assert by_name["hg+vmf"]["status"]["nested_floor"]["lobe"] == "hg"
