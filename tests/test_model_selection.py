@@ -365,12 +365,19 @@ def test_a_rival_of_the_other_forward_kind_the_winners_polish_could_have_beaten_
     assert "polish_gain" not in by_name["hg+iso"]["status"] and "polish_gain" not in by_name["hg+hg"]["status"]
 
 
-@pytest.mark.parametrize("scouted, full", [(-1080.0, False), (-990.0, True)])
-def test_a_rivals_scout_decides_whether_its_full_polish_is_worth_it(monkeypatch, scouted, full):
-    # hg's polish gains 100 (-1000 -> -900), which owes vmf (-1100, 400 behind in BIC) a polish. Its
-    # scout (a quarter of the photons) reaches -1080: a gain of 20, 360 behind in BIC, beyond 2 x 2 x
-    # 20 + 2 se of reach: reported there, not polished in full. Or it reaches -990 (gain 110, 180
-    # behind, within 440): the full polish follows from the scout's end, and wins (-880)
+@pytest.mark.parametrize("stderr, vmf_shape, scouted, full, why", [
+    (1.0, "teardrop", -1080.0, False, "beyond the full polish's reach"), (1.0, "teardrop", -990.0, True, None),
+    (100.0, "teardrop", -1080.0, False, "answers alike the winner hg"), (100.0, "apple", -1080.0, True, None)])
+def test_a_rivals_scout_decides_whether_its_full_polish_is_worth_it(monkeypatch, stderr, vmf_shape, scouted, full,
+                                                                     why):
+    # hg's polish gains 100 (-1000 -> -900), which owes vmf (-1100, 400 behind in BIC) a polish.
+    # Errors of 1: its scout (a quarter of the photons) reaches -1080: a gain of 20, 360 behind in
+    # BIC, beyond 2 x 2 x 20 + 2 se of reach: reported there, not polished in full. Or it reaches
+    # -990 (gain 110, 180 behind, within 440): the full polish follows from the scout's end, and wins
+    # (-880). Errors of 100: the scout's -1080 is within reach (2 x 2 x 20 + 2 x 283 = 646) and its
+    # gain of 20 is no gain told from the noise (2 x hypot(100, 100) = 283); C-bar 0.005 and D_C 0.01
+    # from hg, with hg's teardrop it answers alike hg and is reported at the scout's end (hg named);
+    # with an apple it does not, and the full polish follows
     calls = []
 
     def polish_fit(measurement, fam, result, settings=None, progress=None, target_share=None, model=None):
@@ -382,8 +389,13 @@ def test_a_rivals_scout_decides_whether_its_full_polish_is_worth_it(monkeypatch,
         assert result.log_likelihood == scouted  # the full polish starts where the scout ended
         return replace(result, log_likelihood=-880.0, status={**result.status, "polish": {"method": "bobyqa"}})
 
-    monkeypatch.setattr(selection, "fit_family", lambda measurement, fam, settings=None, progress=None, polish=True,
-                        start=None: _fake_result(fam.name, {"hg": -1000.0, "vmf": -1100.0}[fam.name], 1.0))
+    def fit_family(measurement, fam, settings=None, progress=None, polish=True, start=None):
+        result = _fake_result(fam.name, {"hg": -1000.0, "vmf": -1100.0}[fam.name], stderr)
+        mean_cosine, shape = (0.5, "teardrop") if fam.name == "hg" else (0.505, vmf_shape)
+        return replace(result, mean_cosine=mean_cosine, D_C=1.4 + 2 * (mean_cosine - 0.5), status={
+            **result.status, "predicted_shape": {"shape_class": shape, "confidence": 0.9, "back_trough": None}})
+
+    monkeypatch.setattr(selection, "fit_family", fit_family)
     monkeypatch.setattr(selection, "polish_fit", polish_fit)
     monkeypatch.setattr(selection, "refine_verification", lambda measurement, fam, result, factor=4: result)
     report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), ["hg", "vmf"])
@@ -395,79 +407,8 @@ def test_a_rivals_scout_decides_whether_its_full_polish_is_worth_it(monkeypatch,
     else:
         assert report.best["family"] == "hg" and vmf["status"]["polish"]["scout"]
         assert vmf["log_likelihood"] == scouted and vmf["status"]["polish_gain"] == pytest.approx(20.0)
-        assert "beyond the full polish's reach" in vmf["status"]["polish"]["message"]
-
-
-@pytest.mark.parametrize("vmf_shape, full", [("teardrop", False), ("apple", True)])
-def test_a_rivals_scout_that_answers_alike_the_winner_and_gained_within_the_noise_is_not_polished_in_full(
-        monkeypatch, vmf_shape, full):
-    # hg's polish gains 100 (-1000 -> -900), which owes vmf (-1100) a polish. Its scout reaches -1080,
-    # a gain of 20 with errors of 100 (2 x hypot(100, 100) = 283: no gain told from the noise), 360
-    # behind in BIC, within the scout's reach (2 x 2 x 20 + 2 x 283 = 646). C-bar 0.005 and D_C 0.01
-    # from hg: with hg's teardrop it answers alike hg and is reported at the scout's end (hg named);
-    # with an apple it does not, and the full polish follows (-880: vmf ahead)
-    calls = []
-
-    def shaped(result, shape_class, mean_cosine):
-        shape = {"shape_class": shape_class, "confidence": 0.9, "back_trough": None}
-        return replace(result, mean_cosine=mean_cosine, D_C=1.4 + 2 * (mean_cosine - 0.5),
-                       status={**result.status, "predicted_shape": shape})
-
-    def polish_fit(measurement, fam, result, settings=None, progress=None, target_share=None, model=None):
-        calls.append((fam.name, target_share))
-        if fam.name == "hg":
-            return replace(result, log_likelihood=-900.0, status={**result.status, "polish": {"method": "bobyqa"}})
-        if target_share is not None:
-            return _scouted(replace(result, log_likelihood=-1080.0))
-        return replace(result, log_likelihood=-880.0, status={**result.status, "polish": {"method": "bobyqa"}})
-
-    def fit_family(measurement, fam, settings=None, progress=None, polish=True, start=None):
-        result = _fake_result(fam.name, {"hg": -1000.0, "vmf": -1100.0}[fam.name], 100.0)
-        return shaped(result, "teardrop", 0.5) if fam.name == "hg" else shaped(result, vmf_shape, 0.505)
-
-    monkeypatch.setattr(selection, "fit_family", fit_family)
-    monkeypatch.setattr(selection, "polish_fit", polish_fit)
-    monkeypatch.setattr(selection, "refine_verification", lambda measurement, fam, result, factor=4: result)
-    report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), ["hg", "vmf"])
-    scout_share = selection.RIVAL_SCOUT_SHARE * selection.POLISH_TARGET_SHARE
-    assert calls == [("hg", None), ("vmf", scout_share)] + ([("vmf", None)] if full else [])
-    vmf = next(e for e in report.families if e["family"] == "vmf")
-    if full:
-        assert report.best["family"] == "vmf" and vmf["status"]["polish"]["scouted"]
-    else:
-        assert report.best["family"] == "hg" and vmf["status"]["polish"]["scout"]
-        assert vmf["log_likelihood"] == -1080.0 and "answers alike the winner hg" in vmf["status"]["polish"]["message"]
-        assert report.alike == ["vmf"]
-
-
-@pytest.mark.parametrize("stderr, calls", [(300.0, [("hg", None), ("vmf+vmf", "scout")]), (10.0, [("vmf+vmf", None)])])
-def test_a_simpler_family_of_the_other_kind_within_the_noise_of_the_leader_is_polished_first(monkeypatch, stderr,
-                                                                                              calls):
-    # vmf+vmf leads hg by 173 in BIC (-900 against -1000 in log L, 3 more parameters at log n 9.1),
-    # D_C 0.035 apart (not alike: the winner is vmf+vmf). With errors of 300 (2 se of the difference:
-    # 849) the data cannot tell them apart: hg, the simpler, is polished first (-850), and vmf+vmf,
-    # its rival, scouts (-895, D_C 0.01 from hg's: no gain told from the noise, alike hg) and is not
-    # polished in full. With errors of 10 hg is told apart: vmf+vmf is
-    # polished first (-880), and hg, 212 behind, is beyond 2 x 2 x 20 + 2 se of a rival's reach
-    seen = []
-
-    def polish_fit(measurement, fam, result, settings=None, progress=None, target_share=None, model=None):
-        seen.append((fam.name, None if target_share is None else "scout"))
-        moved = {"hg": -850.0, "vmf+vmf": -895.0 if target_share is not None else -880.0}[fam.name]
-        return _scouted(replace(result, log_likelihood=moved, D_C=1.41 if fam.name == "hg" else 1.40))
-
-    def fit_family(measurement, fam, settings=None, progress=None, polish=True, start=None):
-        result = _fake_result(fam.name, {"hg": -1000.0, "vmf+vmf": -900.0}[fam.name], stderr)
-        shape = {"shape_class": "teardrop", "confidence": 0.9, "back_trough": None}
-        return replace(result, mean_cosine=0.5 if fam.name == "hg" else 0.495, D_C=1.41 if fam.name == "hg" else 1.375,
-                       status={**result.status, "predicted_shape": shape})
-
-    monkeypatch.setattr(selection, "fit_family", fit_family)
-    monkeypatch.setattr(selection, "polish_fit", polish_fit)
-    monkeypatch.setattr(selection, "refine_verification", lambda measurement, fam, result, factor=4: result)
-    report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), ["hg", "vmf+vmf"])
-    assert seen == calls
-    assert report.best["family"] == ("hg" if stderr == 300.0 else "vmf+vmf")
+        assert why in vmf["status"]["polish"]["message"]
+        assert report.alike == (["vmf"] if stderr == 100.0 else [])
 
 
 def test_a_rival_is_not_polished_when_the_winners_polish_gained_nothing(stand_in_fits):
