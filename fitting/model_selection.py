@@ -506,7 +506,8 @@ def _scouted_polish(measurement, fam, result, winner: dict, settings, n_pixels: 
     (:func:`_undecided`): its polish could change which of two phase functions of one appearance is
     named, not the appearance. Measured on that truth (session 25, seed 3): ``vmf+vmf``'s scout and
     full polish gained 66 in log L together (errors 373 and 560 at 480k photons), ending C-bar 0.0045
-    and D_C 0.008 from the polished ``hg``, teardrops both; the full polish took ~25 s of 117 s.
+    and D_C 0.008 from the polished ``hg``, teardrops both; the full polish took ~30 s of 117 s (the
+    scout alone 8 s).
     A rival the data favour gains far more: ``wax_mix``'s ``vmf+hg`` gained 8,900
     (:func:`_polish_contenders`).
     """
