@@ -58,9 +58,10 @@ of the other kind (0.81 ``vmf:2.57`` + 0.19 ``vmf:-0.07``, 360 in log L behind `
 
 The local stages are a race (:func:`_race`): every family's global stage runs first and its optimum
 is verified with 4x the photons; then the local stages run best first. A two-component family
-whose global optimum is its lobe alone (second share under ``COLLAPSED_SHARE``: its search found
-no mixture better) is not refined: its local stage would refine the lobe, which the lobe's own
-does, and it is reported at the lobe's optimum. A family whose global optimum trails the best
+whose global optimum is its lobe alone (second share under ``COLLAPSED_SHARE``) or scores no higher
+than its lobe's on their verifications (its search found no mixture better, :func:`_collapsed`) is
+not refined: its local stage would refine the lobe, which the lobe's own does, and it is reported
+at the lobe's optimum. A family whose global optimum trails the best
 refined one by more than twice the largest gain any local stage made (plus four standard errors),
 after three were refined, is not refined either: it cannot win. Where only the four standard
 errors keep it in and half of them would not, its optimum is verified again with 4x the photons
@@ -146,7 +147,7 @@ RIVAL_SCOUT_SHARE = 4.0
 ALIKE_MEAN_COSINE = 0.015
 ALIKE_D_C = 0.03
 #: A two-component family whose global optimum gives its second component at most this weight has
-#: collapsed onto its nested lobe; the race does not refine it (:func:`_race`).
+#: collapsed onto its nested lobe; the race does not refine it (:func:`_race`, :func:`_collapsed`).
 COLLAPSED_SHARE = 1e-3
 
 
@@ -703,10 +704,9 @@ def _race(measurement, families: dict, starts: dict, settings, stage_progress) -
     for name in order:
         start = starts[name]
         fam = families[name]
-        share = fam.second_share([start.parameters[n] for n in fam.names])
-        if fam.nested_lobe in starts and share <= COLLAPSED_SHARE:
-            message = (f"skipped: its global optimum is its nested lobe alone (second share "
-                       f"{share:.1e}); reported at {fam.nested_lobe}'s optimum")
+        why = _collapsed(fam, start, starts.get(fam.nested_lobe))
+        if why is not None:
+            message = f"skipped: {why}; reported at {fam.nested_lobe}'s optimum"
             results[name] = replace(start, status={**start.status, "local": {
                 "code": 0, "message": message, "photons": 0, "skipped": True, "collapsed": True}})
             continue
@@ -738,6 +738,34 @@ def _race(measurement, families: dict, starts: dict, settings, stage_progress) -
         results[name] = replace(refined, status={**refined.status, "local": {**refined.status.get("local", {}),
                                                                              "gain": gain}})
     return {name: results[name] for name in starts}
+
+
+def _collapsed(fam: Family, start: FitResult, lobe: FitResult | None) -> str | None:
+    """Why the two-component ``fam``'s global optimum ``start`` found no mixture better than its
+    nested lobe's global optimum ``lobe`` (:func:`_race`), or None when it did (or has no lobe).
+
+    Its second share is at most ``COLLAPSED_SHARE`` (the optimum is the lobe alone), or its verified
+    log-likelihood is no higher than the lobe's (both verifications have the same photons and seed,
+    ``fitting.optimise.GLOBAL_VERIFY_PHOTONS_FACTOR``): the search, which started at the lobe's
+    optimum (``Family.values_at_nested``), ended on a point that its own renders' noise favoured, not
+    the data. Such an end is mostly a sharp lobe on its bound, whose spiky renders score high on
+    one seed (the render-noise subtraction of ``fitting.likelihood.raw_log_likelihood`` is unbiased,
+    not small): measured on the 256 x 256 soap benchmark truth (``hg:0.5``, seed 1) ``hg+hg`` at 0.60
+    ``hg:0.93`` + 0.40 ``hg:-0.39``, ``vmf+hg`` and ``vmf+vmf`` at kappa 150, 410,000 / 3,080,000 / 38,000
+    in log L below their lobes' verifications (13 / 17 / 1.9 standard errors); the race refined such
+    ends from there (30-36 renders at 60k photons, ~9 s each) to below their lobes. The families whose
+    search found a mixture were far above (seed 3: ``vmf+hg``, ``vmf+vmf`` and ``vmf+iso`` 230,000-287,000,
+    24-41 standard errors, over a poor ``vmf`` optimum).
+    """
+    if lobe is None:
+        return None
+    share = fam.second_share([start.parameters[n] for n in fam.names])
+    if share <= COLLAPSED_SHARE:
+        return f"its global optimum is its nested lobe alone (second share {share:.1e})"
+    if math.isfinite(lobe.log_likelihood) and not start.log_likelihood > lobe.log_likelihood:
+        return (f"its verified global optimum scores no higher than its nested lobe's ({start.log_likelihood:.0f} "
+                f"against {lobe.log_likelihood:.0f} in log L): its search found no mixture better")
+    return None
 
 
 def _could_lead(result: FitResult, others) -> bool:

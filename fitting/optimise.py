@@ -7,7 +7,8 @@ the unit box of the family's mapped parameters (``renderer.phase.families``), in
 three stages with a growing photon budget:
 
 1. **global**: NLopt ``GN_CRS2_LM`` (controlled random search with local
-   mutation) with ``global_evaluations`` renders of ``photons`` photons; or,
+   mutation) with ``global_evaluations`` renders of ``photons`` photons (a
+   family of one parameter: ``GN_DIRECT_L``, ``DIRECT_EVALUATIONS``); or,
    for a two-component family whose forward lobe must be sharp (its nested
    lobe's optimum has C-bar >= ``SCREEN_MEAN_COSINE``: the wax samples),
    **screening and racing** (:func:`screen_and_race`): a Sobol sample of the
@@ -207,6 +208,22 @@ class FitResult:
 #: photon has its own random stream (``renderer.slab_tracer``; ``tests/test_common_random_numbers.py``).
 FIT_TRACER_OVERRIDES = {"deposit_floor": 0.0}
 
+#: The global stage of a family with one parameter (a single lobe with the medium given) is NLopt's
+#: ``GN_DIRECT_L`` (DIRECT's locally biased variant [Gablonsky2001]_: deterministic trisection of the
+#: unit interval) with at most this many renders (and ``FitSettings.global_evaluations``). CRS2's
+#: population of 10 and its mutations are erratic in one dimension: on the 256 x 256 soap benchmark
+#: truth (``hg:0.5``) its 40 renders ended at ``vmf:1.41`` and ``vmf:1.13`` (seeds 1, 3; the best
+#: vmf is kappa ~2), 90,000-290,000 in log L below the best vmf at the 120k-photon verification,
+#: and the local stage's large gain from there widened the race's allowance (``fitting.model_selection``)
+#: so that it skipped no family. Measured on that truth, verified at 120k photons (seeds 1, 2, 3): vmf
+#: by CRS2 in 40 renders -57,600 / -59,300 / -75,700 (in an all-families run: -153,900 / -347,000 for
+#: seeds 1 / 3), by DIRECT-L in 20 -60,600 / -60,400 / -60,700, in 14 -65,800 / -65,400 / -68,300;
+#: hg by CRS2 -54,100 / -54,600 / -55,400, by DIRECT-L in 20 -59,700 / -54,000 / -56,800. The local
+#: stage starts from there.
+#:
+#: .. [Gablonsky2001] J. M. Gablonsky and C. T. Kelley, "A locally-biased form of the DIRECT
+#:    algorithm", J. Global Optim. 21, 2001.
+DIRECT_EVALUATIONS = 20
 #: Photons of the local stage's renders, in multiples of ``FitSettings.photons``. 2 since the
 #: tracer's direction MIS (``TracerSettings.direction_mis``) halved a render's per-pixel variance
 #: at equal photons (0.43-0.69x on the samples' scene: ``benchmarks/results/slab_tracer.md``), so
@@ -583,6 +600,11 @@ def global_fit(measurement: Measurement, family: Family, settings: FitSettings |
     if family.nested_lobe is not None and describe(family.phase(family.from_unit(first))).mean_cosine \
             >= SCREEN_MEAN_COSINE:
         x, code = screen_and_race(model, first, settings, status, progress), nlopt.SUCCESS
+    elif dim == 1 and start is None:  # one parameter: DIRECT-L's trisections (its start is the centre)
+        glob = nlopt.opt(nlopt.GN_DIRECT_L, dim)
+        glob.set_maxeval(int(min(settings.global_evaluations, DIRECT_EVALUATIONS)))
+        x, code = _search(model, glob, first, settings.photons, settings.seed, "global", status, progress)
+        status["global"]["method"] = "direct_l"
     else:
         nlopt.srand(int(settings.seed))  # CRS2's own random numbers: a fit is reproducible
         glob = nlopt.opt(nlopt.GN_CRS2_LM, dim)

@@ -146,10 +146,11 @@ def test_a_forward_vmf_lobe_wins_on_an_apple_shaped_wax_glow():
 
 def test_the_race_skips_the_local_stage_of_a_family_that_cannot_win(monkeypatch):
     # verified global optima and local-stage results from a table: the three best are refined
-    # (gains 100-200); d trails the leader by 400, within 2 x 200 + 4 se, and is refined too;
-    # e trails by 4,100 and is reported at its global optimum, its status saying why
-    table = {"hg": (-1000.0, -900.0), "vmf": (-1100.0, -950.0), "hg+iso": (-1200.0, -1000.0),
-             "vmf+iso": (-1300.0, -1250.0), "hg+hg": (-5000.0, None)}
+    # (gains 100-200); vmf+vmf trails the leader by 400, within 2 x 200 + 4 se, and is refined too;
+    # hg trails by 4,100 and is reported at its global optimum, its status saying why (the
+    # two-component families' searches all ended above their lobes': none has collapsed onto it)
+    table = {"hg+iso": (-1000.0, -900.0), "vmf+iso": (-1100.0, -950.0), "hg+hg": (-1200.0, -1000.0),
+             "vmf+vmf": (-1300.0, -1250.0), "hg": (-5000.0, None)}
     refined = []
 
     def global_fit(measurement, fam, settings=None, progress=None, verify=True, start=None):
@@ -162,24 +163,48 @@ def test_the_race_skips_the_local_stage_of_a_family_that_cannot_win(monkeypatch)
         return replace(result, log_likelihood=table[fam.name][1])
 
     report = _run_race(monkeypatch, table, global_fit, continue_fit)
-    assert refined == ["hg", "vmf", "hg+iso", "vmf+iso"]  # best global optimum first
+    assert refined == ["hg+iso", "vmf+iso", "hg+hg", "vmf+vmf"]  # best global optimum first
     by_name = {e["family"]: e for e in report.families}
-    assert by_name["hg+hg"]["status"]["local"]["message"].startswith("skipped")
-    assert report.not_refined == ["hg+hg"]
+    assert by_name["hg"]["status"]["local"]["message"].startswith("skipped: the global optimum trails hg+iso by 4100")
+    assert report.not_refined == ["hg"]
+    assert report.best["family"] == "hg+iso"
+    assert by_name["hg"]["log_likelihood"] == -5000.0 and report.at_nested_lobe == {}
+
+
+def test_the_race_does_not_refine_a_family_whose_search_ended_below_its_nested_lobe(monkeypatch):
+    # hg+hg's and vmf+vmf's verified global optima score below hg's and vmf's (a sharp lobe on its
+    # bound whose spiky renders scored high on the search's seed): their searches, started at the
+    # lobes' optima, found no mixture better, so their local stages would refine the lobes, which
+    # the lobes' own do; they are reported at the lobes' refined optima. vmf+iso, above vmf's, is refined
+    table = {"hg": (-1000.0, -900.0), "vmf": (-1100.0, -950.0), "vmf+iso": (-1050.0, -940.0),
+             "hg+hg": (-1000.5, None), "vmf+vmf": (-40_000.0, None)}
+    refined = []
+
+    def global_fit(measurement, fam, settings=None, progress=None, verify=True, start=None):
+        return _fake_result(fam.name, table[fam.name][0], 5.0)  # at the box's centre: mixtures (w < 1)
+
+    def continue_fit(measurement, fam, result, settings=None, progress=None, polish=True, quiet=True):
+        refined.append(fam.name)
+        return replace(result, log_likelihood=table[fam.name][1])
+
+    report = _run_race(monkeypatch, table, global_fit, continue_fit)
+    assert refined == ["hg", "vmf+iso", "vmf"]
+    by_name = {e["family"]: e for e in report.families}
+    for name, lobe in (("hg+hg", "hg"), ("vmf+vmf", "vmf")):
+        assert by_name[name]["status"]["local"]["collapsed"]
+        assert "scores no higher than its nested lobe's" in by_name[name]["status"]["local"]["message"]
+        assert by_name[name]["log_likelihood"] == by_name[lobe]["log_likelihood"]
+        assert by_name[name]["parameters"]["w"] == 1.0
+    assert report.at_nested_lobe == {"hg+hg": "hg", "vmf+vmf": "vmf"}
     assert report.best["family"] == "hg"
-    # every two-component family ended below the lobe it holds at w = 1 and is reported there: its
-    # BIC the lobe's plus its extra parameters' penalty (log n each)
-    assert by_name["hg+hg"]["status"]["nested_floor"]["own_log_likelihood"] == -5000.0
-    assert by_name["hg+hg"]["log_likelihood"] == -900.0
-    assert by_name["vmf+iso"]["log_likelihood"] == -950.0
-    assert [e["family"] for e in report.families] == ["hg", "hg+iso", "hg+hg", "vmf", "vmf+iso"]
 
 
 def test_the_race_does_not_refine_a_family_whose_global_optimum_is_its_nested_lobe_alone(monkeypatch):
     # hg+vmf's global search ended at w = 1 (its CRS2 population starts at hg's optimum and found no
     # mixture better): its local stage would refine hg, which hg's own does; it is reported at
-    # hg's refined optimum even though its global verification (-990, noise) was above it
-    table = {"hg": (-1000.0, -950.0), "vmf": (-1100.0, -1050.0), "hg+iso": (-1080.0, -1000.0),
+    # hg's refined optimum even though its global verification (-990, noise) was above it. hg+iso's
+    # and vmf+iso's searches ended on mixtures above their lobes' and are refined
+    table = {"hg": (-1000.0, -950.0), "vmf": (-1060.0, -1050.0), "hg+iso": (-998.0, -1000.0),
              "vmf+iso": (-1050.0, -1040.0), "hg+vmf": (-990.0, None)}
     refined, starts = [], {}
 
@@ -215,8 +240,9 @@ def test_the_race_renders_a_quieter_verification_only_for_families_that_could_le
     # every local stage is verified once; the second, quieter render (its error over the target)
     # goes to the first refined family and to those within RACE_QUIET_STDERRS errors of the
     # difference behind the best so far: vmf, 6,000 behind with errors 1,500 and 300, is ranked
-    # behind at either precision and gets none; hg+iso, 1,000 behind, could lead and gets one
-    table = {"hg": (-1000.0, -900.0, 300.0), "hg+iso": (-1100.0, -1900.0, 900.0), "vmf": (-1200.0, -6900.0, 1500.0)}
+    # behind at either precision and gets none; vmf+iso, 1,000 behind, could lead and gets one
+    table = {"hg": (-1000.0, -900.0, 300.0), "vmf+iso": (-1100.0, -1900.0, 900.0),
+             "vmf": (-1200.0, -6900.0, 1500.0)}
     quieted, asked = [], []
 
     def global_fit(measurement, fam, settings=None, progress=None, verify=True, start=None):
@@ -234,20 +260,20 @@ def test_the_race_renders_a_quieter_verification_only_for_families_that_could_le
     monkeypatch.setattr(selection, "RACE_MIN_REFINED", 1)  # the race's path with three families
     report = _run_race(monkeypatch, table, global_fit, continue_fit)
     assert asked == [False, False, False]  # continue_fit's own verification is the first render alone
-    assert quieted == ["hg", "hg+iso"]
+    assert quieted == ["hg", "vmf+iso"]
     by_name = {e["family"]: e for e in report.families}
     assert by_name["vmf"]["log_likelihood_stderr"] == 1500.0
     assert by_name["hg"]["log_likelihood_stderr"] == 150.0
 
 
 def test_the_race_verifies_again_a_family_only_its_verification_noise_keeps_in(monkeypatch):
-    # hg+hg trails the best refined family (-900) by 3,100 with a verification error of 600 (a bad
+    # hg trails the best refined family (-900) by 3,100 with a verification error of 600 (a bad
     # fit's error is large): beyond 2 x the largest gain (200) + 4 se = 2,800, skipped outright;
-    # vmf+vmf trails by as much with an error of 700 (margin 3,200), but with half that error it
+    # vmf trails by as much with an error of 700 (margin 3,200), but with half that error it
     # would not be in (1,800): verified again (the stand-in halves its error), then skipped
-    table = {"hg": (-1000.0, -900.0), "vmf": (-1100.0, -950.0), "hg+iso": (-1200.0, -1000.0),
-             "hg+hg": (-4000.0, None), "vmf+vmf": (-4000.0, None)}
-    errors = {"hg+hg": 600.0, "vmf+vmf": 700.0}
+    table = {"hg+iso": (-1000.0, -900.0), "vmf+iso": (-1100.0, -950.0), "hg+vmf": (-1200.0, -1000.0),
+             "hg": (-4000.0, None), "vmf": (-4000.0, None)}
+    errors = {"hg": 600.0, "vmf": 700.0}
     refined, verified_again = [], []
 
     def global_fit(measurement, fam, settings=None, progress=None, verify=True, start=None):
@@ -262,9 +288,9 @@ def test_the_race_verifies_again_a_family_only_its_verification_noise_keeps_in(m
         return replace(result, log_likelihood_stderr=result.log_likelihood_stderr / 2)
 
     report = _run_race(monkeypatch, table, global_fit, continue_fit, refine_verification)
-    assert sorted(refined) == ["hg", "hg+iso", "vmf"]
-    assert verified_again == ["vmf+vmf"]
-    assert sorted(report.not_refined) == ["hg+hg", "vmf+vmf"]
+    assert sorted(refined) == ["hg+iso", "hg+vmf", "vmf+iso"]
+    assert verified_again == ["vmf"]
+    assert sorted(report.not_refined) == ["hg", "vmf"]
 
 
 def test_a_winner_whose_renders_stay_noisier_than_the_data_is_flagged(stand_in_fits, monkeypatch):
@@ -348,9 +374,11 @@ def test_a_rival_of_the_other_forward_kind_the_winners_polish_could_have_beaten_
 
     monkeypatch.setattr(selection, "fit_family", fit_family)
     monkeypatch.setattr(selection, "polish_fit", polish_fit)
-    # five families: the race's path (global optima 1,000 below the local ones: none is skipped)
+    # five families: the race's path (global optima 900-1,000 below the local ones: none is skipped;
+    # vmf+iso's search ended above vmf's, else it would have collapsed onto it)
     monkeypatch.setattr(selection, "global_fit", lambda measurement, fam, settings=None, progress=None, start=None:
-                        _fake_result(fam.name, table[fam.name][0] - 1000.0, 1.0))
+                        _fake_result(fam.name, table[fam.name][0] - (900.0 if fam.name == "vmf+iso" else 1000.0),
+                                     1.0))
     monkeypatch.setattr(selection, "continue_fit", lambda measurement, fam, result, settings=None,
                         progress=None, polish=True, quiet=True: replace(result, log_likelihood=table[fam.name][0]))
     monkeypatch.setattr(selection, "refine_verification", lambda measurement, fam, result, factor=4: result)

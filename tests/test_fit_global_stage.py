@@ -1,0 +1,63 @@
+"""The global stage of a one-parameter family (a single lobe, the medium given): DIRECT-L."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from acquisition.load import load_measurement
+from fitting import optimise
+from fitting.optimise import DIRECT_EVALUATIONS, FitSettings, ForwardModel, global_fit
+from renderer.phase.families import family
+from tests.analytic_renders import AnalyticRenders
+
+SAMPLES = Path(__file__).resolve().parents[1] / "samples"
+#: Where vmf's log-likelihood peaks on the 256 x 256 soap benchmark truth (hg:0.5), in its unit
+#: interval (kappa ~2), and the peak's half-width: measured on a 25-point grid of 30k-photon renders
+#: (-69,000 at 0.46, -74,000 at 0.42, -96,000 at 0.50, -970,000 flat from 0.86 on)
+PEAK, WIDTH, DEPTH = 0.463, 0.05, 900_000.0
+
+
+class NarrowPeak(AnalyticRenders):
+    """A single lobe's log-likelihood in shape: a narrow peak off the interval's centre on a flat floor."""
+
+    def value(self, unit, seed):
+        return -70_000.0 - DEPTH * (1.0 - math.exp(-(((float(unit[0]) - PEAK) / WIDTH) ** 2)))
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_a_single_lobes_global_stage_trisects_its_interval_onto_a_narrow_peak(monkeypatch, seed):
+    # CRS2's 40 renders ended at vmf:1.41 and vmf:1.13 on that truth (seeds 1, 3): 0.04-0.08 below
+    # the peak in unit coordinates, 90,000-290,000 in log L below it. DIRECT-L is deterministic (every
+    # seed trisects alike) and lands within its trisections' resolution (3^-3 of the interval after
+    # 20 renders: 0.012) of the peak
+    settings = FitSettings(seed=seed)
+    model = ForwardModel(load_measurement(SAMPLES / "soap_hg.dng"), family("vmf"))
+    stand_in = NarrowPeak(model)
+    stand_in.install(monkeypatch)
+    monkeypatch.setattr(optimise, "ForwardModel", lambda measurement, fam: model)
+    result = global_fit(model.measurement, model.family, settings, verify=False)
+    assert result.status["global"]["method"] == "direct_l"
+    assert len(stand_in.calls) <= DIRECT_EVALUATIONS == model.renders
+    unit = model.family.to_unit([result.parameters["kappa"]])[0]
+    assert abs(unit - PEAK) < 0.012
+    assert stand_in.value([unit], seed) > -70_000.0 - 0.05 * DEPTH
+    # the searches' renders are weighted and on the settings' seed (common random numbers)
+    assert all(c[2] == seed and c[3] for c in stand_in.calls)
+
+
+def test_a_two_component_familys_global_stage_is_crs2_from_its_start(monkeypatch):
+    # a family of several parameters keeps CRS2, whose population starts at the nested lobe's optimum
+    settings = FitSettings(global_evaluations=12)
+    model = ForwardModel(load_measurement(SAMPLES / "soap_hg.dng"), family("vmf+iso"))
+    stand_in = NarrowPeak(model)
+    stand_in.install(monkeypatch)
+    monkeypatch.setattr(optimise, "ForwardModel", lambda measurement, fam: model)
+    start = model.family.values_at_nested([2.0])
+    result = global_fit(model.measurement, model.family, settings, verify=False, start=start)
+    assert result.status["global"]["method"] == "crs2"
+    np.testing.assert_allclose(stand_in.calls[0][0], model.family.to_unit(start), atol=1e-5)
+    assert len(stand_in.calls) == 12
