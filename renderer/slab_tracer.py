@@ -706,6 +706,11 @@ def _plan_values(plan: _Plan, xp: ArrayNamespace, like) -> dict:
 _TALLIES = 9
 
 
+def _image_names(plan: _Plan) -> tuple[str, ...]:
+    """The images a render deposits into: the camera's (next-event) and, with the second estimator, the exit tally's."""
+    return ("nee", "exit") if plan.exit_tally else ("nee",)
+
+
 def _trace_numpy(plan, phase, n, seed, chunk, batches, image_size):
     rng = np.random.default_rng([seed, chunk])
     xp = NUMPY
@@ -715,7 +720,7 @@ def _trace_numpy(plan, phase, n, seed, chunk, batches, image_size):
     zeros = np.zeros(n)
     state = (*start, zeros, zeros, zeros, zeros, zeros, zeros, zeros, batch_offset, zeros)
     p = _plan_values(plan, xp, zeros)
-    images = {"nee": np.zeros(batches * image_size), "exit": np.zeros(batches * image_size)}
+    images = {name: np.zeros(batches * image_size) for name in _image_names(plan)}
     totals = np.zeros(_TALLIES)
 
     def deposit(name, index, value, mask):
@@ -748,8 +753,7 @@ def _trace_drjit(plan, phase, n, seed, chunk, batches, image_size, backend_name,
 
     m = dr_array_module(backend_name)
     xp = drjit_namespace(m.Float)
-    images = {"nee": dr.zeros(m.Float, batches * image_size),
-              "exit": dr.zeros(m.Float, batches * image_size)}
+    images = {name: dr.zeros(m.Float, batches * image_size) for name in _image_names(plan)}
 
     def deposit(name, index, value, mask):
         dr.scatter_reduce(dr.ReduceOp.Add, images[name], value, m.UInt32(index), mask)
@@ -777,7 +781,7 @@ def _trace_drjit(plan, phase, n, seed, chunk, batches, image_size, backend_name,
     final = dr.while_loop(initial, cond, body)
     tallies = [dr.sum(s) for s in final[8:15]]
     tallies += [dr.sum(dr.square(final[9])), dr.sum(dr.square(final[10]))]
-    dr.eval(images["nee"], images["exit"], *tallies)
+    dr.eval(*images.values(), *tallies)
     totals = np.array([float(t[0]) if dr.width(t) else 0.0 for t in tallies])
     return ({k: np.asarray(v, dtype=np.float64) for k, v in images.items()}, totals,
             _round_robin_counts(n, batches))
@@ -865,10 +869,10 @@ def _trace_drjit_lanes(plan, phase, n, seed, chunk, batches, image_size, lane_ph
                zeros)
     final = dr.while_loop(initial, cond, body)
     sums, state = final[2], final[3:]
-    dr.eval(images["nee"], images["exit"], sums, state[10:14])
+    dr.eval(*images.values(), sums, state[10:14])
     tallies = [sums[0], sums[1], sums[2], state[10], state[11], state[12], state[13], sums[3], sums[4]]
     tallies = [dr.sum(t) for t in tallies]
-    dr.eval(images["nee"], images["exit"], *tallies)
+    dr.eval(*images.values(), *tallies)
     totals = np.array([float(t[0]) if dr.width(t) else 0.0 for t in tallies])
     return ({k: np.asarray(v, dtype=np.float64) for k, v in images.items()}, totals, counts)
 
@@ -902,7 +906,7 @@ def render_slab(scene: SlabScene, medium: Medium, settings: TracerSettings | Non
     image_size = rows * cols if settings.image else 1
     batches = int(settings.batches)
     total_photons = int(settings.photons)
-    images = {"nee": np.zeros(batches * image_size), "exit": np.zeros(batches * image_size)}
+    images = {name: np.zeros(batches * image_size) for name in _image_names(plan)}
     totals = np.zeros(_TALLIES)
     counts = np.zeros(batches)
     # chunks are whole multiples of the batch count, so every batch gets its share
