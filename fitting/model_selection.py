@@ -752,10 +752,13 @@ def _collapsed(fam: Family, start: FitResult, lobe: FitResult | None) -> str | N
     one seed (the render-noise subtraction of ``fitting.likelihood.raw_log_likelihood`` is unbiased,
     not small): measured on the 256 x 256 soap benchmark truth (``hg:0.5``, seed 1) ``hg+hg`` at 0.60
     ``hg:0.93`` + 0.40 ``hg:-0.39``, ``vmf+hg`` and ``vmf+vmf`` at kappa 150, 410,000 / 3,080,000 / 38,000
-    in log L below their lobes' verifications (13 / 17 / 1.9 standard errors); the race refined such
+    in log L below their lobes' verifications (13 / 17 / 1.9 standard errors; the lobes' global stages
+    by a 20-render CRS2); the race refined such
     ends from there (30-36 renders at 60k photons, ~9 s each) to below their lobes. The families whose
     search found a mixture were far above (seed 3: ``vmf+hg``, ``vmf+vmf`` and ``vmf+iso`` 230,000-287,000,
-    24-41 standard errors, over a poor ``vmf`` optimum).
+    24-41 standard errors, over a poor ``vmf`` optimum, kappa 1.13 from a 20-render CRS2; on the
+    ``wax_mix`` sample, truth ``0.9*vmf:25+0.1*hg:-0.3``, all six screened ones 2.8-10 standard errors
+    above their lobes).
     """
     if lobe is None:
         return None

@@ -210,16 +210,15 @@ FIT_TRACER_OVERRIDES = {"deposit_floor": 0.0}
 
 #: The global stage of a family with one parameter (a single lobe with the medium given) is NLopt's
 #: ``GN_DIRECT_L`` (DIRECT's locally biased variant [Gablonsky2001]_: deterministic trisection of the
-#: unit interval) with at most this many renders (and ``FitSettings.global_evaluations``). CRS2's
-#: population of 10 and its mutations are erratic in one dimension: on the 256 x 256 soap benchmark
-#: truth (``hg:0.5``) its 40 renders ended at ``vmf:1.41`` and ``vmf:1.13`` (seeds 1, 3; the best
-#: vmf is kappa ~2), 90,000-290,000 in log L below the best vmf at the 120k-photon verification,
-#: and the local stage's large gain from there widened the race's allowance (``fitting.model_selection``)
-#: so that it skipped no family. Measured on that truth, verified at 120k photons (seeds 1, 2, 3): vmf
-#: by CRS2 in 40 renders -57,600 / -59,300 / -75,700 (in an all-families run: -153,900 / -347,000 for
-#: seeds 1 / 3), by DIRECT-L in 20 -60,600 / -60,400 / -60,700, in 14 -65,800 / -65,400 / -68,300;
-#: hg by CRS2 -54,100 / -54,600 / -55,400, by DIRECT-L in 20 -59,700 / -54,000 / -56,800. The local
-#: stage starts from there.
+#: unit interval) with at most this many renders (and ``FitSettings.global_evaluations``): as good
+#: as CRS2's 40 in half the renders, where CRS2 in 20 (its population of 10 and as many mutations)
+#: is erratic in one dimension. Measured on the 256 x 256 soap benchmark truth (``hg:0.5``), the
+#: optima verified at 120k photons, seeds 1 / 2 / 3: vmf by CRS2 in 40 renders kappa 1.78 / 1.79 /
+#: 1.62, log L -57,600 / -59,300 / -75,700; by CRS2 in 20 kappa 1.41 / - / 1.13, -153,900 / - /
+#: -347,000; by DIRECT-L in 20 kappa 1.73 / 1.84 / 1.84, -60,600 / -60,400 / -60,700 (in 14: -65,800 /
+#: -65,400 / -68,300); hg by CRS2 in 40 -54,100 / -54,600 / -55,400, by DIRECT-L in 20 -59,700 /
+#: -54,000 / -56,800. The local stage starts from there; a poor start's large local gain also widens
+#: the race's allowance (``fitting.model_selection``), so that it skips fewer families.
 #:
 #: .. [Gablonsky2001] J. M. Gablonsky and C. T. Kelley, "A locally-biased form of the DIRECT
 #:    algorithm", J. Global Optim. 21, 2001.

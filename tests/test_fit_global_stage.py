@@ -30,10 +30,10 @@ class NarrowPeak(AnalyticRenders):
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_a_single_lobes_global_stage_trisects_its_interval_onto_a_narrow_peak(monkeypatch, seed):
-    # CRS2's 40 renders ended at vmf:1.41 and vmf:1.13 on that truth (seeds 1, 3): 0.04-0.08 below
-    # the peak in unit coordinates, 90,000-290,000 in log L below it. DIRECT-L is deterministic (every
-    # seed trisects alike) and lands within its trisections' resolution (3^-3 of the interval after
-    # 20 renders: 0.012) of the peak
+    # CRS2 in 20 renders ended at vmf:1.41 and vmf:1.13 on that truth (seeds 1, 3): 0.04-0.08 below
+    # the peak in unit coordinates, 90,000-290,000 in log L below it (in 40, kappa 1.62-1.79).
+    # DIRECT-L is deterministic (every seed trisects alike) and lands within its trisections'
+    # resolution (3^-4 of the interval after 20 renders: 0.012) of the peak
     settings = FitSettings(seed=seed)
     model = ForwardModel(load_measurement(SAMPLES / "soap_hg.dng"), family("vmf"))
     stand_in = NarrowPeak(model)
