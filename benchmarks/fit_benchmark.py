@@ -54,7 +54,7 @@ sys.path.insert(0, str(ROOT))
 from acquisition.load import load_measurement  # noqa: E402
 from acquisition.synthetic import write_synthetic_acquisition  # noqa: E402
 from fitting.model_selection import fit_families  # noqa: E402
-from fitting.optimise import FitResult, FitSettings, fit_family  # noqa: E402
+from fitting.optimise import FitResult, FitSettings, ForwardModel, fit_family  # noqa: E402
 from fitting.posterior import sample_posterior  # noqa: E402
 from renderer.phase import parse_phase  # noqa: E402
 from renderer.phase.families import family, family_of  # noqa: E402
@@ -121,6 +121,8 @@ ALL_FAMILIES_SEEDS = (1, 2, 3)
 def all_families(folder: Path, photons: int = 30_000, evaluations: int = 40) -> dict:
     path, _ = _truth(folder, "soap", "hg:0.5", shape=(256, 256), pitch=0.1, seed=11)
     m = load_measurement(path)
+    render_ms = _render_milliseconds(m, photons)
+    print(f"all families: a {photons:,}-photon render takes {render_ms:.0f} ms here", file=sys.stderr, flush=True)
     runs = []
     for seed in ALL_FAMILIES_SEEDS:
         settings = FitSettings(photons=photons, global_evaluations=evaluations, local_evaluations=evaluations,
@@ -152,7 +154,26 @@ def all_families(folder: Path, photons: int = 30_000, evaluations: int = 40) -> 
     return {"seconds": seconds, "winner": report.best["family"], "phase": report.best["phase"],
             "indistinguishable": report.indistinguishable, "per_family_seconds": {
                 e["family"]: e["seconds"] for e in report.families}, "load": load,
-            "photons": photons, "evaluations": evaluations, "posterior": posterior, "runs": runs}
+            "photons": photons, "evaluations": evaluations, "posterior": posterior, "runs": runs,
+            "render_ms": render_ms}
+
+
+#: Renders timed for the machine's speed (:func:`_render_milliseconds`).
+SPEED_RENDERS = 9
+
+
+def _render_milliseconds(m, photons: int) -> float:
+    """The median milliseconds of a fitting render of ``m`` (``hg:0.5``, ``photons``, scored): the
+    machine's speed, so that all-families times from different machines can be compared (a run is
+    ~98 % renders, most of them at ``photons``)."""
+    model = ForwardModel(m, family("hg"))
+    model.score(np.array([0.5]), photons, 0, weighted=False)  # the first render compiles the kernels
+    times = []
+    for seed in range(1, SPEED_RENDERS + 1):
+        started = time.perf_counter()
+        model.score(np.array([0.5]), photons, seed, weighted=False)
+        times.append(time.perf_counter() - started)
+    return 1e3 * float(np.median(times))
 
 
 def coverage(folder: Path, cases: int, photons: int = FitSettings.photons,
@@ -247,7 +268,9 @@ def write(results: dict) -> None:
         lines += ["", "## All eight families, 256 x 256 soap (truth `hg:0.5`)", "",
                   f"{a['seconds']:.0f} s{spread} at {a['photons']:,} photons and {a['evaluations']} evaluations per stage "
                   f"(goal: under 60 s); winner `{a['phase']}` ({a['winner']}); indistinguishable (dBIC < 10 + 2 se): "
-                  f"{', '.join(a['indistinguishable']) or 'none'}; load {a['load']:.1f}. Per family: "
+                  f"{', '.join(a['indistinguishable']) or 'none'}; load {a['load']:.1f}"
+                  + (f"; a {a['photons']:,}-photon render took {a['render_ms']:.0f} ms (the machine's speed: "
+                     "a run is ~98 % renders)" if a.get("render_ms") else "") + ". Per family: "
                   + ", ".join(f"{k} {v:.0f} s" for k, v in a["per_family_seconds"].items()) + "."]
         if len(runs) > 1:
             lines += ["", "| seed | seconds | winner | abs err C-bar | indistinguishable | load |",
