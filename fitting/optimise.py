@@ -325,7 +325,11 @@ GLOBAL_VERIFY_SEED_OFFSET = 2000
 #: render does not tell: wax_mix's nested vmf optimum (kappa 5.7) renders as quietly as soap's
 #: (share 40 against 17-29, jackknife error in log L 2,900 against 2,900-6,800). Measured starts:
 #: soap 0.49-0.50 (CRS2 finds their basins: the coverage runs), wax 0.83-0.89. Screening costs
-#: ~45 s per three-parameter family on the 256 x 256 soap benchmark truth.
+#: ~45 s per three-parameter family on the 256 x 256 soap benchmark truth. Not every soap start's
+#: CRS2 finds the basin: on the two-lobe ``soap_mix`` sample (start ``hg:0.37``) ``hg+hg``'s ended
+#: D_C 0.085 / 0.469 / 0.007 / 0.158 off (seeds 1-4; in 80 renders 0.026 / 0.231 / 0.090 / 0.168),
+#: screening's 0.012 / 0.003 / 0.038 / 0.031 in 23 s, but its fits' D_C were no better after the
+#: local stage and polish (0.013-0.092 off from a 64-point screen): README, *How well it works*.
 SCREEN_MEAN_COSINE = 0.7
 #: The Sobol sample: ``SCREEN_POINTS_BASE`` x 2^d points for d parameters (256 for three), at most
 #: ``SCREEN_MAX_POINTS``; the best ``SCREEN_RACE_FRACTION`` of them (24 of 256) and the start are

@@ -81,6 +81,8 @@ SAMPLES = (
     Sample("wax_vmf", "vmf:10", WAX, 64_000_000, 4, "wax-like, forward von Mises-Fisher kappa = 10"),
     Sample("wax_mix", "0.9*vmf:25+0.1*hg:-0.3", WAX, 256_000_000, 5,
            "wax-like, forward vMF lobe and a backward HG lobe (Sec. 5)"),
+    Sample("soap_mix", "0.8*hg:0.6+0.2*hg:-0.6", SOAP, 64_000_000, 6,
+           "soap-like, forward and backward HG lobes (Sec. 3.3)"),
     Sample("soap_hg_no_entry", "hg:0.5", SOAP, 16_000_000, 1,
            "soap_hg's render, sidecar without camera.entry_px (entry point to be found)",
            include_entry_px=False, same_render_as="soap_hg"),

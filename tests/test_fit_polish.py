@@ -113,6 +113,34 @@ def test_a_fit_meets_the_issues_accuracy_on_the_samples(name):
     assert abs(fit.D_C - truth.D_C) <= 0.05
 
 
+@pytest.mark.slow
+@pytest.mark.skipif(not FULL, reason="a three-parameter posterior takes ~3 minutes: SLABFIT_SLOW=full")
+def test_the_posterior_of_the_two_lobe_soap_sample_covers_its_truth_where_the_optimum_misses_its_d_c():
+    # soap_mix (0.8*hg:0.6+0.2*hg:-0.6, C-bar 0.36, D_C 1.531; 64M photons, render noise 0.7 % per lit
+    # pixel, below the sensor's), its own family at the default budget. Measured (session 27): the
+    # optimum's C-bar within 0.003 but D_C 0.060 off (17 s); seeds 2 / 3 D_C 0.172 / 0.003
+    # (the global stage's CRS2 in another basin for 2, the local stage's 60k renders too noisy for
+    # the ridge along which C-bar stays put for 1: the truth scores 690 above the fit at 1.92M
+    # photons). The posterior from the seed-1 fit (183 s): C-bar median 0.3583, 95 % [0.3523,
+    # 0.3640]; D_C median 1.5427, 95 % [1.5239, 1.5594]: the estimate that meets issue 5's accuracy
+    # on a soap-like two-lobe truth is the posterior's.
+    import json
+
+    from fitting.posterior import sample_posterior
+    from renderer.phase import parse_phase
+
+    truth = parse_phase(json.loads((SAMPLES / "soap_mix.truth.json").read_text())["phase"])
+    measurement = load_measurement(SAMPLES / "soap_mix.dng")
+    fit = fit_family(measurement, family("hg+hg"), FitSettings())
+    assert abs(fit.mean_cosine - truth.mean_cosine) <= 0.02
+    post = sample_posterior(measurement, family("hg+hg"), fit, FitSettings())
+    assert post.converged
+    for key in ("mean_cosine", "D_C"):
+        lo, hi = post.interval95[key]
+        assert lo <= getattr(truth, key) <= hi
+    assert abs(post.median["D_C"] - truth.D_C) <= 0.05
+
+
 def test_the_render_noise_share_survives_a_spike_on_a_masked_pixel():
     # a sharp lobe's render at few photons can put its brightest spike on a saturated (masked)
     # pixel; 5 % of it would leave no valid pixel in the glow, and the share would read 0 (a

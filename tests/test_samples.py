@@ -17,7 +17,7 @@ from renderer.phase import parse_phase
 from renderer.slab_scene import SlabScene
 
 SAMPLES_DIR = Path(__file__).resolve().parents[1] / "samples"
-NAMES = ["soap_hg", "soap_vmf", "wax_hg", "wax_vmf", "wax_mix", "soap_hg_no_entry"]
+NAMES = ["soap_hg", "soap_vmf", "wax_hg", "wax_vmf", "wax_mix", "soap_mix", "soap_hg_no_entry"]
 
 
 def _load_script(monkeypatch):
