@@ -288,6 +288,20 @@ BAND_POLISH_POINTS = 8
 #: two-lobe wax_mix 0.0038 / 0.038 in 147 s against 0.0040 / 0.041 in 276 s; all families on the
 #: 256 x 256 soap benchmark truth: the winner hg's polish g 0.4986 in 9.5 s against 0.4985 in 18 s.
 POLISH_EVALUATIONS_FACTOR = 2
+#: The polish's first steps: ``POLISH_STEP`` in the unit box for one parameter; for more, BOBYQA
+#: runs in the posterior's appearance coordinates (``Family.appearance_from_unit``: C-bar in place of
+#: the forward lobe's coordinate, ``fitting.posterior`` step 1) with steps of ``POLISH_APPEARANCE_STEP``.
+#: A two-component family's likelihood has a ridge along which C-bar stays put; across the unit box's
+#: axes BOBYQA's first quadratic model (2 d + 1 points, no cross terms) stops on the realisation's
+#: roughness short of its optimum. Measured on the two-lobe ``soap_mix`` sample
+#: (``0.8*hg:0.6+0.2*hg:-0.6``), ``hg+hg`` polished from each seed's local optimum with 14 renders at
+#: 390k photons, judged on a fresh 1.92M render (the truth -26,876), seeds 1 / 3 / 7 / 8: in the unit
+#: box with step 0.02 D_C 0.059 / 0.003 / 0.125 / 0.090 off (-27,409 / -27,226 / -29,020 / -27,288);
+#: step 0.05 0.055 / - / 0.124 / 0.082; in appearance coordinates with 0.02 0.049 / 0.004 / 0.097 /
+#: 0.063, with 0.05 0.021 / 0.035 / 0.029 / 0.049 (-27,148 / -27,220 / -27,243 / -27,129). On seed
+#: 1's polish realisation the truth scores -27,532, the unit box's end -27,669, this end -27,487.
+POLISH_STEP = 0.02
+POLISH_APPEARANCE_STEP = 0.05
 #: The polish's renders are on ``FitSettings.seed`` + this (its own common random numbers; the
 #: response surfaces' rounds on this + 0, 1, ...).
 POLISH_SEED_OFFSET = 500
@@ -752,19 +766,32 @@ def _kept_polish(model: ForwardModel, before: FitResult, after: FitResult) -> Fi
 
 
 def _search(model: ForwardModel, opt, start, photons: int, seed: int, stage: str, status: dict,
-            progress=None):
-    """Run NLopt ``opt`` (unit box) from ``start`` on renders of ``photons`` photons: (unit x, code).
+            progress=None, appearance: bool = False):
+    """Run NLopt ``opt`` from the unit-box point ``start`` on renders of ``photons`` photons: (unit x, code).
 
     Every render of the stage has the same seed (common random numbers); the reference weights
     are reset. The best point seen is returned when NLopt's answer is worse or it fails; the stage's
-    return code and message go into ``status[stage]``.
+    return code and message go into ``status[stage]``. NLopt searches the unit box, or with
+    ``appearance`` the appearance coordinates (``Family.appearance_from_unit``: C-bar in place of the
+    forward lobe's coordinate, C-bar in [0, the forward lobe's largest]), where a point with no phase
+    function of the family is infeasible.
     """
     family = model.family
     dim = family.dimension
     model.reset_weights()
     best = {"value": math.inf, "unit": None}
+    lower, upper = np.zeros(dim), np.ones(dim)
+    if appearance:
+        upper[0] = family.forward_mean_cosine_range()[1]
 
-    def objective(unit, grad):
+    def to_unit(point):
+        point = np.asarray(point, dtype=float)
+        return family.unit_from_appearance(point) if appearance else point
+
+    def objective(point, grad):
+        unit = to_unit(point)
+        if not np.all(np.isfinite(unit)):
+            return 1e300
         values = family.from_unit(unit)
         if not family.feasible(values):
             return 1e300
@@ -776,19 +803,23 @@ def _search(model: ForwardModel, opt, start, photons: int, seed: int, stage: str
             progress({"stage": stage, "nfev": model.renders, "best_log_likelihood": -best["value"]})
         return float(value)
 
-    opt.set_lower_bounds(np.zeros(dim))
-    opt.set_upper_bounds(np.ones(dim))
+    opt.set_lower_bounds(lower)
+    opt.set_upper_bounds(upper)
     opt.set_min_objective(objective)
     start = np.clip(np.asarray(start, dtype=float), 1e-6, 1 - 1e-6)
+    first = np.clip(family.appearance_from_unit(start) if appearance else start, lower + 1e-6, upper - 1e-6)
     try:
-        x = opt.optimize(start)
+        x = to_unit(opt.optimize(first))
         code = opt.last_optimize_result()
     except (nlopt.RoundoffLimited, RuntimeError) as err:
         x, code = best["unit"] if best["unit"] is not None else start, nlopt.FAILURE
         status[f"{stage}_error"] = str(err)
     status[stage] = {"code": int(code), "message": _NLOPT_MESSAGES.get(code, str(code)), "photons": int(photons)}
-    if best["unit"] is not None and (code == nlopt.FAILURE or opt.last_optimum_value() > best["value"]):
+    if best["unit"] is not None and (code == nlopt.FAILURE or opt.last_optimum_value() > best["value"]
+                                     or not np.all(np.isfinite(x))):
         x = best["unit"]
+    if not np.all(np.isfinite(x)):
+        x = start
     return np.asarray(x, dtype=float), code
 
 
@@ -841,10 +872,12 @@ def _polish(model: ForwardModel, result: FitResult, settings: FitSettings, progr
     polish = nlopt.opt(nlopt.LN_BOBYQA, family.dimension)
     polish.set_maxeval(min(int(settings.local_evaluations), POLISH_EVALUATIONS_FACTOR * (2 * family.dimension + 1)))
     polish.set_xtol_rel(settings.xtol_rel)
-    polish.set_initial_step(np.full(family.dimension, 0.02))
+    appearance = family.dimension > 1
+    polish.set_initial_step(np.full(family.dimension, POLISH_APPEARANCE_STEP if appearance else POLISH_STEP))
     x, code = _search(model, polish, family.to_unit(values), photons, settings.seed + POLISH_SEED_OFFSET, "polish",
-                      status, progress)
+                      status, progress, appearance=appearance)
     status["polish"]["method"] = "bobyqa"
+    status["polish"]["coordinates"] = "appearance" if appearance else "unit"
     return _moved(result, family, x, model.renders - renders, bool(result.success and code > 0), status)
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from acquisition.load import load_measurement
@@ -115,15 +116,15 @@ def test_a_fit_meets_the_issues_accuracy_on_the_samples(name):
 
 @pytest.mark.slow
 @pytest.mark.skipif(not FULL, reason="a three-parameter posterior takes ~3 minutes: SLABFIT_SLOW=full")
-def test_the_posterior_of_the_two_lobe_soap_sample_covers_its_truth_where_the_optimum_misses_its_d_c():
+def test_the_posterior_of_the_two_lobe_soap_sample_covers_its_truth():
     # soap_mix (0.8*hg:0.6+0.2*hg:-0.6, C-bar 0.36, D_C 1.531; 64M photons, render noise 0.7 % per lit
     # pixel, below the sensor's), its own family at the default budget. Measured (session 27): the
-    # optimum's C-bar within 0.003 but D_C 0.060 off (17 s); seeds 2 / 3 D_C 0.172 / 0.003
-    # (the global stage's CRS2 in another basin for 2, the local stage's 60k renders too noisy for
-    # the ridge along which C-bar stays put for 1: the truth scores 690 above the fit at 1.92M
-    # photons). The posterior from the seed-1 fit (183 s): C-bar median 0.3583, 95 % [0.3523,
-    # 0.3640]; D_C median 1.5427, 95 % [1.5239, 1.5594]: the estimate that meets issue 5's accuracy
-    # on a soap-like two-lobe truth is the posterior's.
+    # optimum's C-bar within 0.002 and D_C 0.049 off (36 s); seeds 2 / 3 D_C 0.097 / 0.019 (the
+    # global stage's CRS2 in another basin for 2); with the polish in the unit box 0.060 / 0.172 /
+    # 0.003 (at 1.92M photons the truth scored 690 above seed 1's fit). The posterior from that
+    # unit-box seed-1 fit (183 s): C-bar median 0.3583, 95 % [0.3523, 0.3640]; D_C median 1.5427,
+    # 95 % [1.5239, 1.5594]: the estimate that meets issue 5's accuracy on a soap-like two-lobe
+    # truth whatever the seed is the posterior's.
     import json
 
     from fitting.posterior import sample_posterior
@@ -203,3 +204,74 @@ def test_a_posterised_fit_lands_within_its_polishs_render_noise_and_its_posterio
         post = sample_posterior(measurement, family("hg"), fit, FitSettings())
         lo, hi = post.interval95["mean_cosine"]
         assert lo <= 0.5 <= hi
+
+
+class ConstantMeanCosineRidge:
+    """An hg+hg log-likelihood in shape: sharp across C-bar, a long shallow ridge along which C-bar
+    stays put (soap_mix's: the truth 690 in log L above a fit 0.06 off in D_C at 1.92M photons),
+    plus a render's piecewise-constant noise on cells of the unit box."""
+
+    TOP = np.array([0.36, 0.37, 0.6])  # appearance coordinates: C-bar, g_b's and w's unit coordinates
+    ACROSS, ALONG, JUMP, CELL = 4.0e6, 2.0e4, 40.0, 0.01
+
+    def __init__(self, fam):
+        self.family = fam
+
+    def below_top(self, unit) -> float:
+        """The noise-free log-likelihood at ``unit`` less the top's (<= 0)."""
+        offset = self.family.appearance_from_unit(np.asarray(unit, dtype=float)) - self.TOP
+        return -self.ACROSS * offset[0] ** 2 - self.ALONG * float(offset[1:] @ offset[1:])
+
+    def __call__(self, unit, seed):
+        cell = tuple(np.floor(np.asarray(unit) / self.CELL).astype(int))
+        noise = np.random.default_rng([abs(hash(cell)) % 2**32, seed]).uniform(-1.0, 1.0)
+        return self.below_top(unit) + self.JUMP * noise
+
+
+def test_a_two_component_polish_follows_the_ridge_of_constant_mean_cosine(monkeypatch):
+    # from a point 0.14 along the ridge (390 in log L below its top, C-bar right), the polish's 14
+    # renders in appearance coordinates end near the top; the same BOBYQA with the same steps in the
+    # unit box, whose axes cross the ridge, stops on the renders' noise (measured on soap_mix:
+    # fitting.optimise's POLISH_APPEARANCE_STEP)
+    from types import SimpleNamespace
+
+    import nlopt
+
+    from fitting import optimise
+    from fitting.optimise import FitResult, ForwardModel
+    from fitting.likelihood import LikelihoodResult
+
+    fam = family("hg+hg")
+    model = ForwardModel(load_measurement(SAMPLES / "soap_hg.dng"), fam)
+    truth = ConstantMeanCosineRidge(fam)
+    calls = []
+
+    def score(values, photons, seed, weighted=True):
+        unit = fam.to_unit(values)
+        calls.append(unit)
+        model.renders += 1
+        value = truth(unit, seed)
+        return (LikelihoodResult(log_likelihood=value, scale=1.0, chi2=-2 * value, n_pixels=1000),
+                SimpleNamespace(skipped=(), batch_radiance=None))
+
+    monkeypatch.setattr(model, "score", score)
+    monkeypatch.setattr(model, "render_noise_share", lambda render, scale: 5.5)
+    start_z = truth.TOP + np.array([0.0, 0.1, -0.1])
+    start = fam.from_unit(fam.unit_from_appearance(start_z))
+    result = FitResult(family=fam.name, parameters={n: float(v) for n, v in zip(fam.names, start)}, phase="",
+                       mean_cosine=0.0, D_C=0.0, C2=0.0, log_likelihood=0.0, chi2_per_pixel=0.0, scale=1.0,
+                       nfev=0, success=True, status={"global": {"method": "crs2"}, "local": {"photons": 60_000}},
+                       seconds=0.0)
+    settings = FitSettings(seed=1)
+    polished = optimise._polish(model, result, settings)
+    assert polished.status["polish"]["coordinates"] == "appearance"
+    gap_start = truth.below_top(fam.to_unit(start))
+    gap_end = truth.below_top(fam.to_unit([polished.parameters[n] for n in fam.names]))
+    assert gap_end > 0.25 * gap_start  # three quarters of the way up, or more
+    unit_box = nlopt.opt(nlopt.LN_BOBYQA, 3)
+    unit_box.set_maxeval(14)
+    unit_box.set_xtol_rel(settings.xtol_rel)
+    unit_box.set_initial_step(np.full(3, optimise.POLISH_APPEARANCE_STEP))
+    x, _ = optimise._search(model, unit_box, fam.to_unit(start), polished.status["polish"]["photons"],
+                            settings.seed + optimise.POLISH_SEED_OFFSET, "polish", {}, None)
+    assert truth.below_top(x) < 0.5 * gap_start  # measured: -360 of -400 (the appearance polish -5)
