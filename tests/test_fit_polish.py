@@ -13,6 +13,7 @@ from fitting.optimise import LOCAL_PHOTONS_FACTOR, POLISH_NOISE_SHARE, POLISH_TA
 from renderer.phase.families import family
 
 SAMPLES = Path(__file__).resolve().parents[1] / "samples"
+from tests.analytic_renders import AnalyticRenders
 from tests.slow_size import FULL
 SETTINGS = dict(photons=8_000, global_evaluations=12, local_evaluations=12)
 
@@ -206,7 +207,7 @@ def test_a_posterised_fit_lands_within_its_polishs_render_noise_and_its_posterio
         assert lo <= 0.5 <= hi
 
 
-class ConstantMeanCosineRidge:
+class ConstantMeanCosineRidge(AnalyticRenders):
     """An hg+hg log-likelihood in shape: sharp across C-bar, a long shallow ridge along which C-bar
     stays put (soap_mix's: the truth 690 in log L above a fit 0.06 off in D_C at 1.92M photons),
     plus a render's piecewise-constant noise on cells of the unit box."""
@@ -214,15 +215,12 @@ class ConstantMeanCosineRidge:
     TOP = np.array([0.36, 0.37, 0.6])  # appearance coordinates: C-bar, g_b's and w's unit coordinates
     ACROSS, ALONG, JUMP, CELL = 4.0e6, 2.0e4, 40.0, 0.01
 
-    def __init__(self, fam):
-        self.family = fam
-
     def below_top(self, unit) -> float:
         """The noise-free log-likelihood at ``unit`` less the top's (<= 0)."""
-        offset = self.family.appearance_from_unit(np.asarray(unit, dtype=float)) - self.TOP
+        offset = self.model.family.appearance_from_unit(np.asarray(unit, dtype=float)) - self.TOP
         return -self.ACROSS * offset[0] ** 2 - self.ALONG * float(offset[1:] @ offset[1:])
 
-    def __call__(self, unit, seed):
+    def value(self, unit, seed):
         cell = tuple(np.floor(np.asarray(unit) / self.CELL).astype(int))
         noise = np.random.default_rng([abs(hash(cell)) % 2**32, seed]).uniform(-1.0, 1.0)
         return self.below_top(unit) + self.JUMP * noise
@@ -233,28 +231,15 @@ def test_a_two_component_polish_follows_the_ridge_of_constant_mean_cosine(monkey
     # renders in appearance coordinates end near the top; the same BOBYQA with the same steps in the
     # unit box, whose axes cross the ridge, stops on the renders' noise (measured on soap_mix:
     # fitting.optimise's POLISH_APPEARANCE_STEP)
-    from types import SimpleNamespace
-
     import nlopt
 
     from fitting import optimise
     from fitting.optimise import FitResult, ForwardModel
-    from fitting.likelihood import LikelihoodResult
 
     fam = family("hg+hg")
     model = ForwardModel(load_measurement(SAMPLES / "soap_hg.dng"), fam)
-    truth = ConstantMeanCosineRidge(fam)
-    calls = []
-
-    def score(values, photons, seed, weighted=True):
-        unit = fam.to_unit(values)
-        calls.append(unit)
-        model.renders += 1
-        value = truth(unit, seed)
-        return (LikelihoodResult(log_likelihood=value, scale=1.0, chi2=-2 * value, n_pixels=1000),
-                SimpleNamespace(skipped=(), batch_radiance=None))
-
-    monkeypatch.setattr(model, "score", score)
+    truth = ConstantMeanCosineRidge(model)
+    truth.install(monkeypatch)
     monkeypatch.setattr(model, "render_noise_share", lambda render, scale: 5.5)
     start_z = truth.TOP + np.array([0.0, 0.1, -0.1])
     start = fam.from_unit(fam.unit_from_appearance(start_z))
