@@ -16,11 +16,20 @@ three stages with a growing photon budget:
    more photons, the best of those by log L less two Monte Carlo errors. A
    sharp lobe's renders have rare bright spikes, CRS2's best render among them
    is mostly its luckiest noise (the winner's curse), and it lost the two-lobe
-   wax_mix truth's basin for 3 of 4 seeds;
+   wax_mix truth's basin for 3 of 4 seeds. Any other two-component family is
+   screened and raced in **appearance coordinates about its nested lobe's C-bar**
+   (:func:`appearance_screen_size` points with C-bar within
+   ``APPEARANCE_SCREEN_HALF_WIDTH`` of the lobe's): its 30,000-photon renders
+   cannot rank its mixtures (soap_mix: CRS2 left the truth's basin for 3 of 5
+   seeds), and the lobe's optimum tells C-bar, the best-determined coordinate;
 2. **local**: NLopt ``LN_BOBYQA`` from the global optimum, with
    ``LOCAL_PHOTONS_FACTOR`` (2) x the photons (``SCREEN_LOCAL_PHOTONS_FACTOR`` (16) x after
-   screening), relative tolerance ``xtol_rel`` on the unit coordinates and at
-   most ``local_evaluations`` renders;
+   screening the unit box), relative tolerance ``xtol_rel`` on the unit coordinates and at
+   most ``local_evaluations`` renders. Not after a screen about C-bar: its race's winner,
+   scored at 8x the photons on a fresh seed, stands, and the polish goes on from it (soap_mix,
+   ``hg+hg``, seeds 1-8, judged at 1.92M photons: median -27,060 without the local stage, -27,250
+   with it, better for 5 of 8 seeds, 8 s faster a fit; D_C within 0.05 for 7 of 8 seeds (8 with it), C-bar
+   within 0.02 for 6 of 8 either way);
 3. **polish** (``polish=True``, and for the winner of ``fitting.model_selection``):
    when a render at the local optimum is noisier than the data (its
    variance over ``POLISH_NOISE_SHARE`` = 2 times the data's), the local
@@ -96,7 +105,8 @@ from renderer.slab_scene import Medium, SlabScene
 from renderer.slab_tracer import TracerSettings, render_slab
 
 __all__ = ["FitResult", "FitSettings", "fit_family", "global_fit", "continue_fit", "ForwardModel", "verify_fit",
-           "refine_verification", "polish_fit", "nested_start", "screen_and_race", "screened", "response_surface_polish",
+           "refine_verification", "polish_fit", "nested_start", "screen_and_race", "appearance_screen_size", "screened",
+           "response_surface_polish",
            "surface_design_points", "band_polish_photons", "BAND_POLISH_STDERR", "VERIFY_PHOTONS_FACTOR",
            "VERIFY_SEED_OFFSET", "VERIFICATION_KEYS", "verify_quietly", "quieter_verification",
            "VERIFY_STDERR_FACTOR", "VERIFY_MAX_PHOTONS_FACTOR"]
@@ -353,6 +363,21 @@ SCREEN_MEAN_COSINE = 0.7
 #: sample nearest the truth ranked 6-14th of ~195 feasible ones at 30,000 photons, and the race
 #: picked a point of the truth's basin for the three seeds CRS2 lost (2, 3, 4).
 SCREEN_POINTS_BASE = 32
+#: The screen of the other two-component families (the start's C-bar below ``SCREEN_MEAN_COSINE``):
+#: ``APPEARANCE_SCREEN_POINTS_BASE`` x 2^d scrambled Sobol points for d parameters (64 for three, at most
+#: ``APPEARANCE_SCREEN_MAX_POINTS``) in appearance coordinates (``Family.appearance_from_unit``), C-bar within
+#: +-``APPEARANCE_SCREEN_HALF_WIDTH`` of the start's (its nested lobe's optimum), the other coordinates over
+#: their unit range; its best 2^d (at most ``APPEARANCE_SCREEN_MAX_RACED``) and the start are raced as above.
+#: Measured on the two-lobe soap_mix sample (``hg+hg``, truth C-bar 0.36, D_C 1.531; the start
+#: ``hg:0.37``-``0.39``), the global optimum's D_C off by, seeds 1-8: +0.057 / -0.001 / -0.009 / -0.022 /
+#: +0.026 / -0.043 / +0.033 / +0.046 (judged at 1.92M photons -27,100 to -27,700; the truth -26,876), where
+#: CRS2's was -0.085 / +0.469 / +0.007 / -0.158 / +1.047 (seeds 1-5), a 64-point screen of the unit box's
+#: -0.062 to -0.112 for 6 of 8; 32 points about C-bar left seeds 1-3 -0.146 / -0.085 / -0.149 off, and a
+#: race at 4x the photons seed 3 -0.119 off (judged -28,736).
+APPEARANCE_SCREEN_POINTS_BASE = 8
+APPEARANCE_SCREEN_MAX_POINTS = 128
+APPEARANCE_SCREEN_HALF_WIDTH = 0.08
+APPEARANCE_SCREEN_MAX_RACED = 16
 SCREEN_MAX_POINTS = 1024
 SCREEN_RACE_FRACTION = 3 / 32
 SCREEN_RACE_PHOTONS_FACTOR = 8
@@ -595,12 +620,14 @@ def global_fit(measurement: Measurement, family: Family, settings: FitSettings |
     With ``verify`` its optimum is scored on a fresh render of ``GLOBAL_VERIFY_PHOTONS_FACTOR`` x
     the photons (data variance as weights, as every verification), so that families can be
     compared before their local stages (``fitting.model_selection``); ``status["local"]`` is absent.
-    ``start`` (natural values) is the first point of CRS2's population, the others random: the
-    search's optimum is no worse than it on the stage's renders. Without one a two-component
-    family starts at its nested lobe's global optimum (``Family.values_at_nested``; that lobe's
-    global stage is run first, and counted in ``nfev`` and ``seconds``; ``fitting.model_selection``
-    passes the one it has), any other family at the unit box's centre. The start's C-bar decides
-    between CRS2 and screening (``SCREEN_MEAN_COSINE``, :func:`screen_and_race`).
+    ``start`` (natural values) is the first point of CRS2's population, the others random, or the
+    first point raced: the search's optimum is no worse than it on the stage's renders. Without one
+    a two-component family starts at its nested lobe's global optimum (``Family.values_at_nested``;
+    that lobe's global stage is run first, and counted in ``nfev`` and ``seconds``;
+    ``fitting.model_selection`` passes the one it has), any other family at the unit box's centre.
+    A two-component family is screened and raced (:func:`screen_and_race`): in the unit box when the
+    start's C-bar is at least ``SCREEN_MEAN_COSINE``, about the start's C-bar otherwise; a lobe of one
+    parameter is searched by DIRECT-L, one with the medium by CRS2.
     """
     settings = settings or FitSettings()
     model = ForwardModel(measurement, family)
@@ -614,9 +641,10 @@ def global_fit(measurement: Measurement, family: Family, settings: FitSettings |
         start = nested_start(family, lobe)
         renders, seconds = lobe.nfev, lobe.seconds
     first = np.full(dim, 0.5) if start is None else family.to_unit(start)
-    if family.nested_lobe is not None and describe(family.phase(family.from_unit(first))).mean_cosine \
-            >= SCREEN_MEAN_COSINE:
-        x, code = screen_and_race(model, first, settings, status, progress), nlopt.SUCCESS
+    if family.nested_lobe is not None:
+        sharp = describe(family.phase(family.from_unit(first))).mean_cosine >= SCREEN_MEAN_COSINE
+        x, code = screen_and_race(model, first, settings, status, progress, about_mean_cosine=not sharp), \
+            nlopt.SUCCESS
     elif dim == 1 and start is None:  # one parameter: DIRECT-L's trisections (its start is the centre)
         glob = nlopt.opt(nlopt.GN_DIRECT_L, dim)
         glob.set_maxeval(int(min(settings.global_evaluations, DIRECT_EVALUATIONS)))
@@ -644,39 +672,55 @@ def nested_start(family: Family, lobe: FitResult) -> np.ndarray:
     return family.values_at_nested([lobe.parameters[n] for n in names])
 
 
-def screen_and_race(model: ForwardModel, first, settings: FitSettings, status: dict, progress=None):
-    """The global stage by screening and racing (unit box): for renders too spiky for CRS2.
+def screen_and_race(model: ForwardModel, first, settings: FitSettings, status: dict, progress=None,
+                    about_mean_cosine: bool = False):
+    """The global stage by screening and racing: for renders too noisy for CRS2 (unit-box point).
 
-    The start ``first`` and a scrambled Sobol sample of the unit box (``scipy.stats.qmc.Sobol``
-    seeded by ``settings.seed``; ``SCREEN_POINTS_BASE`` x 2^d points, at most ``SCREEN_MAX_POINTS``)
-    are scored at the global stage's photons, on one seed, with the data's variance as weights;
-    the best ``SCREEN_RACE_FRACTION`` of the sample and the start are scored again on a fresh seed
-    with ``SCREEN_RACE_PHOTONS_FACTOR`` x the photons, and the point with the largest log L -
-    ``SCREEN_RACE_STDERRS`` jackknife errors (:meth:`ForwardModel.log_likelihood_stderr`) is the
+    The start ``first`` and a scrambled Sobol sample (``scipy.stats.qmc.Sobol`` seeded by
+    ``settings.seed``) are scored at the global stage's photons, on one seed, with the data's variance
+    as weights. The sample spans the unit box (``SCREEN_POINTS_BASE`` x 2^d points, at most
+    ``SCREEN_MAX_POINTS``; the best ``SCREEN_RACE_FRACTION`` are raced) or, with ``about_mean_cosine``,
+    the appearance coordinates with C-bar within ``APPEARANCE_SCREEN_HALF_WIDTH`` of the start's
+    (:func:`appearance_screen_size`; points with no phase function of the family are skipped). The
+    raced points and the start are scored again on a fresh seed with ``SCREEN_RACE_PHOTONS_FACTOR`` x
+    the photons, and the point with the largest log L - ``SCREEN_RACE_STDERRS`` jackknife errors (:meth:`ForwardModel.log_likelihood_stderr`) is the
     stage's optimum.
 
     Why: a maximum over many renders that are noisier than the differences between basins picks
     the luckiest render (the winner's curse; on the two-lobe wax_mix sample CRS2's best 30,000-photon
     score was +55,854 at a point that scores -30,000 +- 49,000 on a fresh render); a broad sample
     keeps many points of the true basin among its best, and the fresh seed removes the lucky ones.
-    ``status["global"]`` records the method, the sample's size, the raced points and the winner's
-    lower bound.
+    About C-bar: a two-component family's appearance is set first by its C-bar (Eq. 5), which its
+    nested lobe's optimum already tells; the sample then spends its points along the ridge of
+    mixtures with that C-bar, whose D_C (Eq. 9) the 30,000-photon renders cannot rank (soap_mix).
+    ``status["global"]`` records the method (``"screen"`` or ``"appearance_screen"``), the sample's
+    size, the raced points and the winner's lower bound.
     """
     family = model.family
     dim = family.dimension
     photons, seed = int(settings.photons), int(settings.seed)
-    n_points = int(min(SCREEN_MAX_POINTS, SCREEN_POINTS_BASE * 2**dim))
-    sample = qmc.Sobol(dim, scramble=True, seed=seed).random(n_points)
-    points = np.vstack([np.clip(first, 1e-6, 1 - 1e-6), sample])
+    start = np.clip(first, 1e-6, 1 - 1e-6)
+    if about_mean_cosine:
+        n_points, keep = appearance_screen_size(dim)
+        z = qmc.Sobol(dim, scramble=True, seed=seed).random(n_points)
+        centre = float(family.appearance_from_unit(start)[0])
+        z[:, 0] = centre + APPEARANCE_SCREEN_HALF_WIDTH * (2.0 * z[:, 0] - 1.0)
+        sample = family.unit_from_appearance(z)  # NaN rows: no phase function of the family there
+    else:
+        n_points = int(min(SCREEN_MAX_POINTS, SCREEN_POINTS_BASE * 2**dim))
+        keep = max(1, int(round(SCREEN_RACE_FRACTION * n_points)))
+        sample = qmc.Sobol(dim, scramble=True, seed=seed).random(n_points)
+    points = np.vstack([start, sample])
     scores = np.full(len(points), -math.inf)
     for k, point in enumerate(points):
-        values = family.from_unit(point)
-        if family.feasible(values):
-            like, _ = model.score(values, photons, seed, weighted=False)
-            scores[k] = like.log_likelihood if math.isfinite(like.log_likelihood) else -math.inf
+        if np.all(np.isfinite(point)):
+            points[k] = np.clip(point, 1e-6, 1 - 1e-6)
+            values = family.from_unit(points[k])
+            if family.feasible(values):
+                like, _ = model.score(values, photons, seed, weighted=False)
+                scores[k] = like.log_likelihood if math.isfinite(like.log_likelihood) else -math.inf
         if progress is not None:
             progress({"stage": "global", "nfev": model.renders, "best_log_likelihood": float(np.max(scores))})
-    keep = max(1, int(round(SCREEN_RACE_FRACTION * n_points)))
     order = [int(k) for k in np.argsort(-scores)[:keep] if np.isfinite(scores[k])]
     raced = (list(dict.fromkeys([0, *order])) if math.isfinite(scores[0]) else order) or [0]
     race_photons, race_seed = SCREEN_RACE_PHOTONS_FACTOR * photons, seed + SCREEN_RACE_SEED_OFFSET
@@ -688,11 +732,20 @@ def screen_and_race(model: ForwardModel, first, settings: FitSettings, status: d
             winner, winner_value, winner_log_likelihood = k, value, like.log_likelihood
         if progress is not None:
             progress({"stage": "global", "nfev": model.renders, "best_log_likelihood": winner_log_likelihood})
-    status["global"] = {"code": int(nlopt.SUCCESS), "message": "screened and raced", "method": "screen",
-                        "photons": photons, "points": int(n_points),
+    status["global"] = {"code": int(nlopt.SUCCESS), "message": "screened and raced",
+                        "method": "appearance_screen" if about_mean_cosine else "screen",
+                        "photons": photons, "points": int(n_points), "scored": int(np.isfinite(scores).sum()),
                         "raced": len(raced), "race_photons": int(race_photons),
                         "race_lower_bound": float(winner_value)}
     return points[winner].copy()
+
+
+def appearance_screen_size(dim: int) -> tuple[int, int]:
+    """(points, raced) of the screen about C-bar (:func:`screen_and_race`) for ``dim`` parameters:
+    ``APPEARANCE_SCREEN_POINTS_BASE`` x 2^d and 2^d, at most ``APPEARANCE_SCREEN_MAX_POINTS`` and
+    ``APPEARANCE_SCREEN_MAX_RACED`` (32 and 4 for two, 64 and 8 for three)."""
+    return (int(min(APPEARANCE_SCREEN_MAX_POINTS, APPEARANCE_SCREEN_POINTS_BASE * 2**dim)),
+            int(min(APPEARANCE_SCREEN_MAX_RACED, 2**dim)))
 
 
 def screened(status: dict) -> bool:
@@ -719,7 +772,14 @@ def continue_fit(measurement: Measurement, family: Family, result: FitResult,
     local.set_initial_step(np.full(dim, 0.05))
     start = family.to_unit([result.parameters[n] for n in family.names])
     factor = SCREEN_LOCAL_PHOTONS_FACTOR if screened(status) else LOCAL_PHOTONS_FACTOR
-    x, code = _search(model, local, start, factor * settings.photons, settings.seed, "local", status, progress)
+    if status.get("global", {}).get("method") == "appearance_screen":
+        # the race's winner stands: a search on the local stage's renders, 4x noisier than the race's,
+        # follows their noise off it (module docstring)
+        x, code = np.clip(start, 1e-6, 1 - 1e-6), nlopt.SUCCESS
+        status["local"] = {"code": int(code), "message": "not run: the race's winner is the local optimum",
+                           "photons": int(factor * settings.photons)}
+    else:
+        x, code = _search(model, local, start, factor * settings.photons, settings.seed, "local", status, progress)
     out = _result(family, x, bool(result.success and code > 0), status, result.nfev, 0.0)
     local_optimum = out
     if polish:

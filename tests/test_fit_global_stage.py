@@ -49,15 +49,16 @@ def test_a_single_lobes_global_stage_trisects_its_interval_onto_a_narrow_peak(mo
     assert all(c[2] == seed and c[3] for c in stand_in.calls)
 
 
-def test_a_two_component_familys_global_stage_is_crs2_from_its_start(monkeypatch):
-    # a family of several parameters keeps CRS2, whose population starts at the nested lobe's optimum
+def test_a_lobe_fitted_with_its_medium_keeps_crs2_from_its_start(monkeypatch):
+    # a lobe of several parameters (its medium's too) keeps CRS2, whose population starts at the start
     settings = FitSettings(global_evaluations=12)
-    model = ForwardModel(load_measurement(SAMPLES / "soap_hg.dng"), family("vmf+iso"))
+    fam = family("vmf", fit_medium=True)
+    model = ForwardModel(load_measurement(SAMPLES / "soap_hg.dng"), fam)
     stand_in = NarrowPeak(model)
     stand_in.install(monkeypatch)
-    monkeypatch.setattr(optimise, "ForwardModel", lambda measurement, fam: model)
-    start = model.family.values_at_nested([2.0])
+    monkeypatch.setattr(optimise, "ForwardModel", lambda measurement, f: model)
+    start = fam.from_unit(np.array([0.4, 0.5, 0.5]))
     result = global_fit(model.measurement, model.family, settings, verify=False, start=start)
     assert result.status["global"]["method"] == "crs2"
-    np.testing.assert_allclose(stand_in.calls[0][0], model.family.to_unit(start), atol=1e-5)
+    np.testing.assert_allclose(stand_in.calls[0][0], fam.to_unit(start), atol=1e-5)
     assert len(stand_in.calls) == 12

@@ -73,8 +73,9 @@ def test_the_race_on_a_fresh_seed_drops_the_lucky_render_and_keeps_the_basin(mon
     assert all(c[1] == optimise.SCREEN_RACE_PHOTONS_FACTOR * settings.photons and not c[3] for c in raced)
 
 
-@pytest.mark.parametrize("kappa, method", [(2.0, "crs2"), (6.0, "screen")])
-def test_a_two_component_family_screens_when_its_nested_lobe_is_sharp(monkeypatch, kappa, method):
+@pytest.mark.parametrize("kappa, method", [(2.0, "appearance_screen"), (6.0, "screen")])
+def test_a_two_component_family_screens_the_unit_box_when_its_lobe_is_sharp_and_about_its_mean_cosine_if_not(
+        monkeypatch, kappa, method):
     # the start (the nested lobe's optimum, w = 1) decides: C-bar of vmf:2 is 0.54 (soap-like),
     # of vmf:6 0.83 (wax_mix's nested optimum is vmf:5.7); SCREEN_MEAN_COSINE is 0.7
     settings = FitSettings(global_evaluations=12)
@@ -83,10 +84,66 @@ def test_a_two_component_family_screens_when_its_nested_lobe_is_sharp(monkeypatc
     monkeypatch.setattr(optimise, "SCREEN_POINTS_BASE", 2)
     start = model.family.values_at_nested([kappa])
     result = global_fit(model.measurement, model.family, settings, verify=False, start=start)
-    assert result.status["global"]["method"] == method
+    glob = result.status["global"]
+    assert glob["method"] == method
+    assert glob["points"] == (16 if method == "screen" else optimise.appearance_screen_size(3)[0])
     np.testing.assert_allclose(stand_in.calls[0][0], model.family.to_unit(start), atol=1e-5)
-    # the screen's renders are unweighted (data variance alone), CRS2's weighted
-    assert all(c[3] == (method == "crs2") for c in stand_in.calls)
+    # the screen's renders are unweighted (data variance alone), as the verification's
+    assert not any(c[3] for c in stand_in.calls)
+    screen = [c for c in stand_in.calls if c[2] == settings.seed]
+    assert len(screen) == glob["scored"] <= glob["points"] + 1
+    if method == "appearance_screen":  # every point scored is within the half width of the start's C-bar
+        centre = model.family.appearance_from_unit(model.family.to_unit(start))[0]
+        offsets = [model.family.appearance_from_unit(c[0])[0] - centre for c in screen]
+        assert max(abs(o) for o in offsets) <= optimise.APPEARANCE_SCREEN_HALF_WIDTH + 1e-9
+        half = optimise.APPEARANCE_SCREEN_HALF_WIDTH
+        assert min(offsets) < -0.5 * half < 0.5 * half < max(offsets)  # and the window is spanned
+
+
+class MeanCosineRidge(AnalyticRenders):
+    """A two-component log-likelihood in shape (soap_mix's): sharp across C-bar, a shallow ridge along
+    which C-bar stays put, and the search seed's renders too noisy to rank points along it (uniform
+    noise of +-``NOISE``; the race's seed is quiet, its jackknife error 50)."""
+
+    TOP = np.array([0.36, 0.37, 0.6])  # appearance coordinates: C-bar, g_b's and w's unit coordinates
+    ACROSS, ALONG, NOISE = 4.0e6, 2.0e4, 3_000.0
+
+    def __init__(self, model: ForwardModel, noisy_seed: int):
+        super().__init__(model)
+        self.noisy_seed = noisy_seed
+
+    def below_top(self, unit) -> float:
+        offset = self.model.family.appearance_from_unit(np.asarray(unit, dtype=float)) - self.TOP
+        return -self.ACROSS * offset[0] ** 2 - self.ALONG * float(offset[1:] @ offset[1:])
+
+    def value(self, unit, seed):
+        noise = 0.0
+        if seed == self.noisy_seed:
+            noise = np.random.default_rng([abs(hash(tuple(np.round(unit, 9)))) % 2**32, seed]).uniform(-1, 1)
+        return -27_000.0 + self.below_top(unit) + self.NOISE * noise
+
+
+def test_the_screen_about_the_lobes_mean_cosine_lands_nearer_the_ridges_top_than_the_unit_boxs(monkeypatch):
+    # from the nested lobe's C-bar (0.02 off the top's), 64 points about it and a race on the quiet
+    # seed end nearer the top than any of 64 points of the unit box could: the sample spends its
+    # points along the ridge rather than across it (soap_mix: fitting.optimise's APPEARANCE_SCREEN_POINTS_BASE)
+    from scipy.stats import qmc
+
+    settings = FitSettings(seed=2)
+    fam = family("hg+hg")
+    model = ForwardModel(load_measurement(SAMPLES / "soap_hg.dng"), fam)
+    ridge = MeanCosineRidge(model, settings.seed)
+    ridge.install(monkeypatch)
+    monkeypatch.setattr(model, "log_likelihood_stderr", lambda render: 50.0)
+    start = fam.to_unit(fam.values_at_nested([0.38]))
+    status = {}
+    x = screen_and_race(model, start, settings, status, about_mean_cosine=True)
+    assert status["global"]["method"] == "appearance_screen"
+    assert status["global"]["raced"] <= optimise.appearance_screen_size(3)[1] + 1  # the best and the start
+    unit_box = qmc.Sobol(3, scramble=True, seed=settings.seed).random(optimise.appearance_screen_size(3)[0])
+    best_unit_box = max(ridge.below_top(u) for u in unit_box if fam.feasible(fam.from_unit(u)))
+    assert ridge.below_top(x) > best_unit_box
+    assert ridge.below_top(x) > ridge.below_top(start) + 1_000  # and well above the lobe alone
 
 
 def test_a_screened_fit_starts_at_its_nested_lobe_and_runs_its_local_stage_with_more_photons(monkeypatch):
@@ -105,3 +162,22 @@ def test_a_screened_fit_starts_at_its_nested_lobe_and_runs_its_local_stage_with_
     fit = optimise.continue_fit(measurement, fam, result, settings, polish=False)
     assert fit.status["local"]["photons"] == optimise.SCREEN_LOCAL_PHOTONS_FACTOR * settings.photons
     assert math.isfinite(fit.log_likelihood) and fit.success
+
+
+def test_a_fit_screened_about_its_mean_cosine_goes_on_from_its_race_winner_without_a_local_search(monkeypatch):
+    # the race scored the winner at 8x the photons on a fresh seed; BOBYQA on the local stage's
+    # 2x renders followed their noise off it (soap_mix), so the only render after the global stage
+    # is the verification's, at the winner's point
+    settings = FitSettings(seed=4)
+    model, stand_in = _model(monkeypatch, settings=settings)
+    monkeypatch.setattr(optimise, "ForwardModel", lambda measurement, fam: model)
+    start = model.family.values_at_nested([2.0])
+    result = global_fit(model.measurement, model.family, settings, verify=False, start=start)
+    assert result.status["global"]["method"] == "appearance_screen"
+    before = len(stand_in.calls)
+    fit = optimise.continue_fit(model.measurement, model.family, result, settings, polish=False)
+    assert fit.status["local"]["message"].startswith("not run")
+    assert fit.status["local"]["photons"] == optimise.LOCAL_PHOTONS_FACTOR * settings.photons
+    after = stand_in.calls[before:]
+    assert [c[2] for c in after] == [settings.seed + optimise.VERIFY_SEED_OFFSET] * len(after)
+    assert fit.parameters == pytest.approx(result.parameters)
