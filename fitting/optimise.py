@@ -372,8 +372,8 @@ SCREEN_POINTS_BASE = 32
 #: ``hg:0.37``-``0.39``), the global optimum's D_C off by, seeds 1-8: +0.057 / -0.001 / -0.009 / -0.022 /
 #: +0.026 / -0.043 / +0.033 / +0.046 (judged at 1.92M photons -27,100 to -27,700; the truth -26,876), where
 #: CRS2's was -0.085 / +0.469 / +0.007 / -0.158 / +1.047 (seeds 1-5), a 64-point screen of the unit box's
-#: -0.062 to -0.112 for 6 of 8; 32 points about C-bar left seeds 1-3 -0.146 / -0.085 / -0.149 off, and a
-#: race at 4x the photons seed 3 -0.119 off (judged -28,736).
+#: -0.062 to -0.112 for 6 of 8; 32 points about C-bar left seeds 1-3 -0.146 / -0.085 / -0.149 off, 4 raced
+#: seeds 2 / 3 / 5 -0.077 / -0.119 / -0.081, and a race at 4x the photons seeds 2 / 3 +0.071 / -0.119 (of 6).
 APPEARANCE_SCREEN_POINTS_BASE = 8
 APPEARANCE_SCREEN_MAX_POINTS = 128
 APPEARANCE_SCREEN_HALF_WIDTH = 0.08

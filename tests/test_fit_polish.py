@@ -135,6 +135,10 @@ def test_the_posterior_of_the_two_lobe_soap_sample_covers_its_truth():
     measurement = load_measurement(SAMPLES / "soap_mix.dng")
     fit = fit_family(measurement, family("hg+hg"), FitSettings())
     assert abs(fit.mean_cosine - truth.mean_cosine) <= 0.02
+    # the global stage screened about the lobe's C-bar (session 28): seed 1's optimum D_C 0.016 off,
+    # C-bar 0.008 (seeds 1-8: D_C within 0.05 for 7, C-bar within 0.02 for 6)
+    assert fit.status["global"]["method"] == "appearance_screen"
+    assert abs(fit.D_C - truth.D_C) <= 0.05
     post = sample_posterior(measurement, family("hg+hg"), fit, FitSettings())
     assert post.converged
     for key in ("mean_cosine", "D_C"):
