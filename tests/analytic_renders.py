@@ -6,6 +6,8 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from types import SimpleNamespace
 
+import numpy as np
+
 from acquisition.shape import ShapeClass
 from fitting.likelihood import LikelihoodResult
 from fitting.optimise import ForwardModel
@@ -37,3 +39,17 @@ class AnalyticRenders(ABC):
         """Put :meth:`score` in the model's place, and a shape class for its renders: "unknown" (no glow)."""
         monkeypatch.setattr(self.model, "score", self.score)
         monkeypatch.setattr(self.model, "shape", lambda render: ShapeClass("unknown", 0.5, None, []))
+
+
+class MeanCosineRidge(AnalyticRenders, ABC):
+    """A two-component (``hg+hg``) log-likelihood in shape, soap_mix's: sharp across C-bar, a long
+    shallow ridge along which C-bar stays put (the truth 690 in log L above a fit 0.06 off in D_C
+    at 1.92M photons); subclasses add their renders' noise in :meth:`value`."""
+
+    TOP = np.array([0.36, 0.37, 0.6])  # appearance coordinates: C-bar, g_b's and w's unit coordinates
+    ACROSS, ALONG = 4.0e6, 2.0e4
+
+    def below_top(self, unit) -> float:
+        """The noise-free log-likelihood at ``unit`` less the top's (<= 0)."""
+        offset = self.model.family.appearance_from_unit(np.asarray(unit, dtype=float)) - self.TOP
+        return -self.ACROSS * offset[0] ** 2 - self.ALONG * float(offset[1:] @ offset[1:])

@@ -13,7 +13,7 @@ from fitting.optimise import LOCAL_PHOTONS_FACTOR, POLISH_NOISE_SHARE, POLISH_TA
 from renderer.phase.families import family
 
 SAMPLES = Path(__file__).resolve().parents[1] / "samples"
-from tests.analytic_renders import AnalyticRenders
+from tests.analytic_renders import MeanCosineRidge
 from tests.slow_size import FULL
 SETTINGS = dict(photons=8_000, global_evaluations=12, local_evaluations=12)
 
@@ -211,18 +211,11 @@ def test_a_posterised_fit_lands_within_its_polishs_render_noise_and_its_posterio
         assert lo <= 0.5 <= hi
 
 
-class ConstantMeanCosineRidge(AnalyticRenders):
-    """An hg+hg log-likelihood in shape: sharp across C-bar, a long shallow ridge along which C-bar
-    stays put (soap_mix's: the truth 690 in log L above a fit 0.06 off in D_C at 1.92M photons),
-    plus a render's piecewise-constant noise on cells of the unit box."""
+class ConstantMeanCosineRidge(MeanCosineRidge):
+    """soap_mix's ridge of constant C-bar (``MeanCosineRidge``) plus a render's piecewise-constant
+    noise on cells of the unit box."""
 
-    TOP = np.array([0.36, 0.37, 0.6])  # appearance coordinates: C-bar, g_b's and w's unit coordinates
-    ACROSS, ALONG, JUMP, CELL = 4.0e6, 2.0e4, 40.0, 0.01
-
-    def below_top(self, unit) -> float:
-        """The noise-free log-likelihood at ``unit`` less the top's (<= 0)."""
-        offset = self.model.family.appearance_from_unit(np.asarray(unit, dtype=float)) - self.TOP
-        return -self.ACROSS * offset[0] ** 2 - self.ALONG * float(offset[1:] @ offset[1:])
+    JUMP, CELL = 40.0, 0.01
 
     def value(self, unit, seed):
         cell = tuple(np.floor(np.asarray(unit) / self.CELL).astype(int))

@@ -13,7 +13,7 @@ from acquisition.load import load_measurement
 from fitting import optimise
 from fitting.optimise import FitSettings, ForwardModel, global_fit, screen_and_race
 from renderer.phase.families import family
-from tests.analytic_renders import AnalyticRenders
+from tests.analytic_renders import AnalyticRenders, MeanCosineRidge
 
 SAMPLES = Path(__file__).resolve().parents[1] / "samples"
 BASIN = np.array([0.3, 0.7, 0.6])  # unit box of vmf+hg: where the stand-in likelihood peaks
@@ -100,21 +100,16 @@ def test_a_two_component_family_screens_the_unit_box_when_its_lobe_is_sharp_and_
         assert min(offsets) < -0.5 * half < 0.5 * half < max(offsets)  # and the window is spanned
 
 
-class MeanCosineRidge(AnalyticRenders):
-    """A two-component log-likelihood in shape (soap_mix's): sharp across C-bar, a shallow ridge along
-    which C-bar stays put, and the search seed's renders too noisy to rank points along it (uniform
-    noise of +-``NOISE``; the race's seed is quiet, its jackknife error 50)."""
+class NoisyMeanCosineRidge(MeanCosineRidge):
+    """soap_mix's ridge of constant C-bar (``MeanCosineRidge``) on renders too noisy to rank points
+    along it on the search seed (uniform noise of +-``NOISE``); the race's seed is quiet (its
+    jackknife error 50)."""
 
-    TOP = np.array([0.36, 0.37, 0.6])  # appearance coordinates: C-bar, g_b's and w's unit coordinates
-    ACROSS, ALONG, NOISE = 4.0e6, 2.0e4, 3_000.0
+    NOISE = 3_000.0
 
     def __init__(self, model: ForwardModel, noisy_seed: int):
         super().__init__(model)
         self.noisy_seed = noisy_seed
-
-    def below_top(self, unit) -> float:
-        offset = self.model.family.appearance_from_unit(np.asarray(unit, dtype=float)) - self.TOP
-        return -self.ACROSS * offset[0] ** 2 - self.ALONG * float(offset[1:] @ offset[1:])
 
     def value(self, unit, seed):
         noise = 0.0
@@ -132,7 +127,7 @@ def test_the_screen_about_the_lobes_mean_cosine_lands_nearer_the_ridges_top_than
     settings = FitSettings(seed=2)
     fam = family("hg+hg")
     model = ForwardModel(load_measurement(SAMPLES / "soap_hg.dng"), fam)
-    ridge = MeanCosineRidge(model, settings.seed)
+    ridge = NoisyMeanCosineRidge(model, settings.seed)
     ridge.install(monkeypatch)
     monkeypatch.setattr(model, "log_likelihood_stderr", lambda render: 50.0)
     start = fam.to_unit(fam.values_at_nested([0.38]))
