@@ -650,8 +650,8 @@ def test_a_family_at_its_nested_lobes_optimum_is_refined_through_its_lobes_rende
 
 
 def test_the_global_search_renders_its_start_first(monkeypatch):
-    # CRS2's first population point is the start (NLopt's crs.c); a two-component family's is its
-    # nested lobe's optimum (w = 1, up to the unit box's 1e-6 clip), so its global optimum is no worse
+    # a two-component family's screen scores its start first (its nested lobe's optimum, w = 1, up to
+    # the unit box's 1e-6 clip) and races it too, so its global optimum is no worse on the race's render
     import numpy as np
     from fitting import optimise
 
@@ -659,16 +659,20 @@ def test_the_global_search_renders_its_start_first(monkeypatch):
     original = optimise.ForwardModel.render
 
     def render(self, values, photons, seed):
-        seen.append(np.array(values, dtype=float))
+        seen.append((np.array(values, dtype=float), photons))
         return original(self, values, photons, seed)
 
     monkeypatch.setattr(optimise.ForwardModel, "render", render)
     fam = family("hg+iso")
     start = fam.values_at_nested([0.5])
-    optimise.global_fit(load_measurement(SAMPLES / "soap_hg.dng"), fam,
-                        FitSettings(photons=2_000, global_evaluations=2), verify=False, start=start)
-    assert len(seen) == 2
-    np.testing.assert_allclose(seen[0], start, atol=1e-5)
+    settings = FitSettings(photons=2_000)
+    result = optimise.global_fit(load_measurement(SAMPLES / "soap_hg.dng"), fam, settings, verify=False, start=start)
+    assert result.status["global"]["method"] == "appearance_screen"
+    points, raced = optimise.appearance_screen_size(fam.dimension)
+    assert len(seen) <= 1 + points + 1 + raced
+    np.testing.assert_allclose(seen[0][0], start, atol=1e-5)
+    race = [v for v, photons in seen if photons == optimise.SCREEN_RACE_PHOTONS_FACTOR * settings.photons]
+    np.testing.assert_allclose(race[0], start, atol=1e-5)
 
 
 def test_the_cli_and_the_report_say_which_families_sit_at_their_lobes_optimum(stand_in_fits):
