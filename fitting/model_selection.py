@@ -697,7 +697,8 @@ def _race(measurement, families: dict, starts: dict, settings, stage_progress) -
     own local stage could not close that gap unless it gained far more than any other did. It is
     reported at its global optimum (a lower bound of its maximum log-likelihood), its status
     saying why. A refined family's ``status["local"]["gain"]`` is what its local stage gained in log L
-    over its verified global optimum (:func:`_polish_contenders` allows for it too).
+    over its verified global optimum (:func:`_polish_contenders` allows for it too); a family whose
+    local stage searched nothing (``status["local"]["searched"]`` False) records none.
     """
     order = sorted(starts, key=lambda name: -starts[name].log_likelihood)
     results, gains = {}, []
@@ -731,7 +732,10 @@ def _race(measurement, families: dict, starts: dict, settings, stage_progress) -
         if _could_lead(refined, results.values()):
             refined = quieter_verification(ForwardModel(measurement, fam), refined, settings or FitSettings())
         gain = refined.log_likelihood - start.log_likelihood
-        if not math.isfinite(gain):  # a verification with no likelihood (-inf): no gain to allow for
+        if not math.isfinite(gain) or not refined.status.get("local", {}).get("searched", True):
+            # a verification with no likelihood (-inf), or no local search (a screen about C-bar,
+            # fitting.optimise): no gain to allow for, only two verifications' noise (+-1,100 in log L
+            # on the soap benchmark truth, which made more rivals look owed a polish)
             results[name] = refined
             continue
         gains.append(gain)

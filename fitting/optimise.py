@@ -777,7 +777,7 @@ def continue_fit(measurement: Measurement, family: Family, result: FitResult,
         # follows their noise off it (module docstring)
         x, code = np.clip(start, 1e-6, 1 - 1e-6), nlopt.SUCCESS
         status["local"] = {"code": int(code), "message": "not run: the race's winner is the local optimum",
-                           "photons": int(factor * settings.photons)}
+                           "photons": int(factor * settings.photons), "searched": False}
     else:
         x, code = _search(model, local, start, factor * settings.photons, settings.seed, "local", status, progress)
     out = _result(family, x, bool(result.success and code > 0), status, result.nfev, 0.0)

@@ -886,3 +886,40 @@ def test_a_rival_quiet_enough_for_its_scout_is_probed_once_for_both_polishes(mon
                                     optimise.FitSettings(photons=480_000 // optimise.LOCAL_PHOTONS_FACTOR), 16_384, None)
     assert "polish" not in fit.status and fit.parameters == local.parameters
     assert len(traced) == 1
+
+
+@pytest.mark.parametrize("searched", [False, True])
+def test_a_family_whose_local_stage_searched_nothing_owes_no_rival_a_polish_by_its_verifications_noise(
+        monkeypatch, searched):
+    # vmf+vmf's global optimum (a screen about C-bar, fitting.optimise) is verified again at 16x
+    # without a local search: its 40 in log L "gained" is the two verifications' noise, no local
+    # gain. The largest real gain is vmf's local stage's, 10, so vmf+vmf, 60 behind the polished hg
+    # in log L (~140 in BIC), is beyond 2 x 2 x 10 + 2 se: not polished. Had its local stage
+    # searched, its gain of 40 would owe it a polish (2 x 2 x 40 = 160, + 2 se)
+    table = {"hg": (-1000.0, -995.0, -990.0), "vmf": (-1300.0, -1290.0, -1290.0),
+             "hg+iso": (-2000.0, -2000.0, -2000.0), "vmf+vmf": (-1090.0, -1050.0, -1040.0)}
+    polished = []
+
+    def global_fit(measurement, fam, settings=None, progress=None, verify=True, start=None):
+        return _fake_result(fam.name, table[fam.name][0], 5.0)
+
+    def continue_fit(measurement, fam, result, settings=None, progress=None, polish=True, quiet=True):
+        local = {"code": 1, "photons": 60_000, **({} if searched or fam.name != "vmf+vmf" else {"searched": False})}
+        return replace(result, log_likelihood=table[fam.name][1], status={**result.status, "local": local})
+
+    def polish_fit(measurement, fam, result, settings=None, progress=None, target_share=None, model=None):
+        fit = replace(result, log_likelihood=table[fam.name][2])
+        if target_share is not None:  # a rival's scout: as far as the full polish
+            return _scouted(fit)
+        polished.append(fam.name)
+        return fit
+
+    monkeypatch.setattr(selection, "global_fit", global_fit)
+    monkeypatch.setattr(selection, "continue_fit", continue_fit)
+    monkeypatch.setattr(selection, "polish_fit", polish_fit)
+    monkeypatch.setattr(selection, "refine_verification", lambda measurement, fam, result, factor=4: result)
+    report = fit_families(load_measurement(SAMPLES / "soap_hg.dng"), list(table))
+    by_name = {e["family"]: e for e in report.families}
+    assert ("gain" in by_name["vmf+vmf"]["status"]["local"]) == searched
+    assert report.best["family"] == "hg" and polished[0] == "hg"
+    assert ("polish_gain" in by_name["vmf+vmf"]["status"]) == searched
