@@ -79,7 +79,9 @@ def test_a_render_asked_for_twice_is_traced_once():
 #: The samples fitted at the default budget in CI; SLABFIT_SLOW=full adds the wax samples: wax_vmf
 #: (92 s; 114 s in CI's durations, and the reduced suite checks its accuracy through the race in
 #: test_model_selection's apple-glow test), wax_hg (88 s) and the two-lobe wax_mix (180 s).
-ACCURACY_CASES = ["soap_hg", "soap_vmf"]
+#: The two-lobe soap_mix (0.8*hg:0.6+0.2*hg:-0.6) since session 28's screen about C-bar: seed 1 C-bar
+#: 0.0035-0.008 and D_C 0.016-0.024 off in three runs (20-36 s); seeds 1-8 within both for 6.
+ACCURACY_CASES = ["soap_hg", "soap_vmf", "soap_mix"]
 if FULL:
     ACCURACY_CASES += ["wax_vmf", "wax_hg", "wax_mix"]
 
@@ -119,13 +121,15 @@ def test_a_fit_meets_the_issues_accuracy_on_the_samples(name):
 @pytest.mark.skipif(not FULL, reason="a three-parameter posterior takes ~3 minutes: SLABFIT_SLOW=full")
 def test_the_posterior_of_the_two_lobe_soap_sample_covers_its_truth():
     # soap_mix (0.8*hg:0.6+0.2*hg:-0.6, C-bar 0.36, D_C 1.531; 64M photons, render noise 0.7 % per lit
-    # pixel, below the sensor's), its own family at the default budget. Measured (session 27): the
-    # optimum's C-bar within 0.002 and D_C 0.049 off (36 s); seeds 2 / 3 D_C 0.097 / 0.019 (the
-    # global stage's CRS2 in another basin for 2); with the polish in the unit box 0.060 / 0.172 /
-    # 0.003 (at 1.92M photons the truth scored 690 above seed 1's fit). The posterior from that
-    # unit-box seed-1 fit (183 s): C-bar median 0.3583, 95 % [0.3523, 0.3640]; D_C median 1.5427,
-    # 95 % [1.5239, 1.5594]: the estimate that meets issue 5's accuracy on a soap-like two-lobe
-    # truth whatever the seed is the posterior's.
+    # pixel, below the sensor's), its own family at the default budget (the optimum's accuracy:
+    # test_a_fit_meets_the_issues_accuracy_on_the_samples). Measured: session 27's seed-1 fit (CRS2,
+    # D_C 0.060 off) gave C-bar 95 % [0.3523, 0.3640] and D_C [1.5239, 1.5594], covering. Session 28's
+    # fits (the screen about C-bar), four posteriors: seed 1 [0.332, 0.372] / [1.319, 1.586] (covers),
+    # seed 1 again C-bar's upper end 0.350 (misses), seed 2 [0.3703, 0.3811] / [1.4969, 1.5127] and
+    # seed 3 [0.3465, 0.3551] / [1.5418, 1.5594] (miss both). The chain sits at its realisations'
+    # optima, which agree with each other (C-bar spread 0.0033) but not with the truth, which scores
+    # higher at 1.92M photons (seed 3's fit by 124): the realisations' scatter underestimates the
+    # forward model's error along this ridge. Issue 5's coverage fails here: this test fails until then
     import json
 
     from fitting.posterior import sample_posterior
@@ -134,11 +138,7 @@ def test_the_posterior_of_the_two_lobe_soap_sample_covers_its_truth():
     truth = parse_phase(json.loads((SAMPLES / "soap_mix.truth.json").read_text())["phase"])
     measurement = load_measurement(SAMPLES / "soap_mix.dng")
     fit = fit_family(measurement, family("hg+hg"), FitSettings())
-    assert abs(fit.mean_cosine - truth.mean_cosine) <= 0.02
-    # the global stage screened about the lobe's C-bar (session 28): seed 1's optimum D_C 0.016 off,
-    # C-bar 0.008 (seeds 1-8: D_C within 0.05 for 7, C-bar within 0.02 for 6)
     assert fit.status["global"]["method"] == "appearance_screen"
-    assert abs(fit.D_C - truth.D_C) <= 0.05
     post = sample_posterior(measurement, family("hg+hg"), fit, FitSettings())
     assert post.converged
     for key in ("mean_cosine", "D_C"):
