@@ -28,8 +28,8 @@ three stages with a growing photon budget:
    most ``local_evaluations`` renders. Not after a screen about C-bar: its race's winner,
    scored at 8x the photons on a fresh seed, stands, and the polish goes on from it (soap_mix,
    ``hg+hg``, seeds 1-8, judged at 1.92M photons: median -27,060 without the local stage, -27,250
-   with it, better for 5 of 8 seeds, 8 s faster a fit; D_C within 0.05 for 7 of 8 seeds (8 with it), C-bar
-   within 0.02 for 6 of 8 either way);
+   with it, better for 5 of 8 seeds, 8 s faster a fit; D_C within 0.05 for 7 of 8 seeds (8 with
+   it), C-bar within 0.02 for 6 of 8 either way);
 3. **polish** (``polish=True``, and for the winner of ``fitting.model_selection``):
    when a render at the local optimum is noisier than the data (its
    variance over ``POLISH_NOISE_SHARE`` = 2 times the data's), the local
@@ -340,9 +340,9 @@ VERIFICATION_KEYS = ("verification_photons", "verification_seed", "entry_shift",
 #: two verifications are independent).
 GLOBAL_VERIFY_PHOTONS_FACTOR = 4
 GLOBAL_VERIFY_SEED_OFFSET = 2000
-#: Screening and racing (:func:`screen_and_race`) replaces CRS2 in the global stage of a
+#: Screening and racing the unit box (:func:`screen_and_race`) is the global stage of a
 #: two-component family whose start (its nested lobe's optimum, :func:`global_fit`) has C-bar of
-#: at least ``SCREEN_MEAN_COSINE``. Its forward lobe is then sharper still (C-bar = w C-bar_f +
+#: at least ``SCREEN_MEAN_COSINE`` (the others are screened about C-bar, ``APPEARANCE_SCREEN_*``). Its forward lobe is then sharper still (C-bar = w C-bar_f +
 #: (1 - w) C-bar_b with C-bar_b <= 0 and w <= 1, so C-bar_f >= C-bar), and a sharp lobe's renders
 #: are spiky: at the wax_mix truth (forward vMF kappa 25) 270 times noisier than the data at
 #: 30,000 photons, soap's truths 16-28 (``ForwardModel.render_noise_share``). The start's own
@@ -363,6 +363,11 @@ SCREEN_MEAN_COSINE = 0.7
 #: sample nearest the truth ranked 6-14th of ~195 feasible ones at 30,000 photons, and the race
 #: picked a point of the truth's basin for the three seeds CRS2 lost (2, 3, 4).
 SCREEN_POINTS_BASE = 32
+SCREEN_MAX_POINTS = 1024
+SCREEN_RACE_FRACTION = 3 / 32
+SCREEN_RACE_PHOTONS_FACTOR = 8
+SCREEN_RACE_SEED_OFFSET = 3000
+SCREEN_RACE_STDERRS = 2.0
 #: The screen of the other two-component families (the start's C-bar below ``SCREEN_MEAN_COSINE``):
 #: ``APPEARANCE_SCREEN_POINTS_BASE`` x 2^d scrambled Sobol points for d parameters (64 for three, at most
 #: ``APPEARANCE_SCREEN_MAX_POINTS``) in appearance coordinates (``Family.appearance_from_unit``), C-bar within
@@ -378,11 +383,6 @@ APPEARANCE_SCREEN_POINTS_BASE = 8
 APPEARANCE_SCREEN_MAX_POINTS = 128
 APPEARANCE_SCREEN_HALF_WIDTH = 0.08
 APPEARANCE_SCREEN_MAX_RACED = 16
-SCREEN_MAX_POINTS = 1024
-SCREEN_RACE_FRACTION = 3 / 32
-SCREEN_RACE_PHOTONS_FACTOR = 8
-SCREEN_RACE_SEED_OFFSET = 3000
-SCREEN_RACE_STDERRS = 2.0
 #: The local stage's photons after screening, in multiples of ``FitSettings.photons``: for sharp
 #: lobes the local stage at 2x follows the renders' noise (from the wax_mix truth itself it moved
 #: from kappa 25 to 38.3, log L -39,100 against -28,300; at 16x it stayed at kappa 25.3).
@@ -683,8 +683,8 @@ def screen_and_race(model: ForwardModel, first, settings: FitSettings, status: d
     the appearance coordinates with C-bar within ``APPEARANCE_SCREEN_HALF_WIDTH`` of the start's
     (:func:`appearance_screen_size`; points with no phase function of the family are skipped). The
     raced points and the start are scored again on a fresh seed with ``SCREEN_RACE_PHOTONS_FACTOR`` x
-    the photons, and the point with the largest log L - ``SCREEN_RACE_STDERRS`` jackknife errors (:meth:`ForwardModel.log_likelihood_stderr`) is the
-    stage's optimum.
+    the photons, and the point with the largest log L - ``SCREEN_RACE_STDERRS`` jackknife errors
+    (:meth:`ForwardModel.log_likelihood_stderr`) is the stage's optimum.
 
     Why: a maximum over many renders that are noisier than the differences between basins picks
     the luckiest render (the winner's curse; on the two-lobe wax_mix sample CRS2's best 30,000-photon
