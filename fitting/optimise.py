@@ -766,10 +766,6 @@ def continue_fit(measurement: Measurement, family: Family, result: FitResult,
     started = time.perf_counter()
     dim = family.dimension
     status = {k: v for k, v in result.status.items() if k in ("global", "global_error")}
-    local = nlopt.opt(nlopt.LN_BOBYQA, dim)
-    local.set_maxeval(int(settings.local_evaluations))
-    local.set_xtol_rel(settings.xtol_rel)
-    local.set_initial_step(np.full(dim, 0.05))
     start = family.to_unit([result.parameters[n] for n in family.names])
     factor = SCREEN_LOCAL_PHOTONS_FACTOR if screened(status) else LOCAL_PHOTONS_FACTOR
     if status.get("global", {}).get("method") == "appearance_screen":
@@ -779,6 +775,10 @@ def continue_fit(measurement: Measurement, family: Family, result: FitResult,
         status["local"] = {"code": int(code), "message": "not run: the race's winner is the local optimum",
                            "photons": int(factor * settings.photons), "searched": False}
     else:
+        local = nlopt.opt(nlopt.LN_BOBYQA, dim)
+        local.set_maxeval(int(settings.local_evaluations))
+        local.set_xtol_rel(settings.xtol_rel)
+        local.set_initial_step(np.full(dim, 0.05))
         x, code = _search(model, local, start, factor * settings.photons, settings.seed, "local", status, progress)
     out = _result(family, x, bool(result.success and code > 0), status, result.nfev, 0.0)
     local_optimum = out
