@@ -142,3 +142,38 @@ def test_profile_polish_climbs_to_a_maximum_far_from_its_start():
 
     found = parabola_polish(log_l, np.array([0.4, 0.7]), np.full(2, 0.025), 3, 5)
     assert abs(found[1] - 0.86) < 0.01 and abs(found[0] - 0.4) < 0.002, found
+
+
+def test_the_intervals_cover_the_noise_free_optimum_when_each_realisation_moves_it(monkeypatch):
+    # a stand-in for the renders: each seed's log-likelihood is the data's (sd 0.003 in g) about an
+    # optimum moved by that render's noise (sd 0.02, 7x the data's width; soap_mix's forward-model
+    # error is 4-10x its chain's width), so the intervals are mostly the forward model's error.
+    # Over 10 posteriors the 95 % interval must cover the noise-free optimum in at least 8 (binomial:
+    # P(<= 7 | 0.95) = 1.2 %); without step 4's widening 5 of 10 covered. The reported error of one
+    # realisation's optimum must be the stand-in's (the scatter of 5 realisations' optima: a factor of 2
+    # covers ~98 % of its spread)
+    import fitting.optimise as optimise
+    from fitting.likelihood import LikelihoodResult
+    from fitting.optimise import _result
+
+    fam = family("hg")
+
+    def score(self, values, photons, seed, weighted=True):
+        moved = 0.5 + 0.02 * np.random.default_rng(seed).normal()
+        log_l = -0.5 * ((values[0] - moved) / 0.003) ** 2
+        self.renders += 1
+        return LikelihoodResult(log_likelihood=float(log_l), scale=1.0, chi2=float(-2 * log_l), n_pixels=1000,
+                                nuisance=(0.0,)), None
+
+    monkeypatch.setattr(optimise.ForwardModel, "score", score)
+    measurement = load_measurement(SAMPLES / "soap_hg.png")
+    covered, sigmas = 0, []
+    for trial in range(10):
+        fit = _result(fam, fam.to_unit([0.5]), True, {}, 0, 0.0)
+        post = sample_posterior(measurement, fam, fit, FitSettings(photons=1_000, seed=100 + trial), max_steps=4_000,
+                                seed=trial)
+        lo, hi = post.interval95["g"]
+        covered += lo <= 0.5 <= hi
+        sigmas.append(post.forward_model_sigma["g"] * 0.98)  # unit box -> g
+    assert covered >= 8, (covered, sigmas)
+    assert 0.5 * 0.02 < np.median(sigmas) < 2.0 * 0.02, sigmas
