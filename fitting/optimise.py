@@ -342,7 +342,8 @@ GLOBAL_VERIFY_PHOTONS_FACTOR = 4
 GLOBAL_VERIFY_SEED_OFFSET = 2000
 #: Screening and racing the unit box (:func:`screen_and_race`) is the global stage of a
 #: two-component family whose start (its nested lobe's optimum, :func:`global_fit`) has C-bar of
-#: at least ``SCREEN_MEAN_COSINE`` (the others are screened about C-bar, ``APPEARANCE_SCREEN_*``). Its forward lobe is then sharper still (C-bar = w C-bar_f +
+#: at least ``SCREEN_MEAN_COSINE`` (the others are screened about C-bar, ``APPEARANCE_SCREEN_*``).
+#: Its forward lobe is then sharper still (C-bar = w C-bar_f +
 #: (1 - w) C-bar_b with C-bar_b <= 0 and w <= 1, so C-bar_f >= C-bar), and a sharp lobe's renders
 #: are spiky: at the wax_mix truth (forward vMF kappa 25) 270 times noisier than the data at
 #: 30,000 photons, soap's truths 16-28 (``ForwardModel.render_noise_share``). The start's own
@@ -749,8 +750,15 @@ def appearance_screen_size(dim: int) -> tuple[int, int]:
 
 
 def screened(status: dict) -> bool:
-    """Whether the global stage screened and raced (:func:`screen_and_race`): a sharp two-component fit."""
+    """Whether the global stage screened and raced the unit box (:func:`screen_and_race`): a sharp
+    two-component fit."""
     return status.get("global", {}).get("method") == "screen"
+
+
+def screened_about_mean_cosine(status: dict) -> bool:
+    """Whether the global stage screened and raced about the nested lobe's C-bar
+    (:func:`screen_and_race` with ``about_mean_cosine``): a two-component fit that is not sharp."""
+    return status.get("global", {}).get("method") == "appearance_screen"
 
 
 def continue_fit(measurement: Measurement, family: Family, result: FitResult,
@@ -768,7 +776,7 @@ def continue_fit(measurement: Measurement, family: Family, result: FitResult,
     status = {k: v for k, v in result.status.items() if k in ("global", "global_error")}
     start = family.to_unit([result.parameters[n] for n in family.names])
     factor = SCREEN_LOCAL_PHOTONS_FACTOR if screened(status) else LOCAL_PHOTONS_FACTOR
-    if status.get("global", {}).get("method") == "appearance_screen":
+    if screened_about_mean_cosine(status):
         # the race's winner stands: a search on the local stage's renders, 4x noisier than the race's,
         # follows their noise off it (module docstring)
         x, code = np.clip(start, 1e-6, 1 - 1e-6), nlopt.SUCCESS
