@@ -95,10 +95,12 @@ class TracerSettings:
         Photons traced (split into ``batches`` for the standard error).
     seed : int
         Seed of the random streams. The same seed, settings and backend give
-        the same random walks; on numpy the image is bit-identical, on a
-        multi-threaded JIT backend the float32 image sums are formed in
-        thread-completion order, so two runs agree to float32 rounding
-        (~1e-8 relative), not bit for bit.
+        the same random walks and the same image, bit for bit: a JIT
+        backend's threads deposit in whatever order they run, into
+        fixed-point sums (``IMAGE_FIXED_POINT_SCALE``), whose integer
+        additions do not depend on it. (With float32 sums two runs differed
+        by ~1e-8, and a fit's polish, a chain of decisions on a piecewise
+        constant surface, amplified that to 0.005 in C-bar: ``soap_mix``.)
     batches : int
         Independent sub-images for the per-pixel standard error (>= 2).
     cutoff_tolerance : float
@@ -745,6 +747,19 @@ def _round_robin_counts(n: int, batches: int) -> np.ndarray:
     return counts
 
 
+#: Units per unit of deposited radiance of the JIT backend's fixed-point image sums (int64). A
+#: quantum of 2.3e-10 is 1e-9 of the faintest lit pixel's sum over a render (0.17 for ``wax_mix`` at
+#: 1.92M photons) and rounds to nearest (no bias but for deposits below it, which are dropped); the
+#: largest sum it holds, 2.1e9, is 10^4 x the brightest pixel's within a 1M-photon chunk (1.7e5).
+IMAGE_FIXED_POINT_SCALE = 2.0 ** 32
+
+
+def _from_fixed_point(images) -> dict:
+    """The fixed-point image sums of the JIT backend (``IMAGE_FIXED_POINT_SCALE``) as float64."""
+    return {k: np.asarray(v, dtype=np.int64).astype(np.float64) / IMAGE_FIXED_POINT_SCALE
+            for k, v in images.items()}
+
+
 def _trace_drjit(plan, phase, n, seed, chunk, batches, image_size, backend_name, lane_photons=1):
     import drjit as dr
 
@@ -753,10 +768,13 @@ def _trace_drjit(plan, phase, n, seed, chunk, batches, image_size, backend_name,
 
     m = dr_array_module(backend_name)
     xp = drjit_namespace(m.Float)
-    images = {name: dr.zeros(m.Float, batches * image_size) for name in _image_names(plan)}
+    # fixed-point sums: integer additions are exact, so the image does not depend on the order in
+    # which the threads' deposits land (float32 atomics made two runs of one seed differ by ~1e-8)
+    images = {name: dr.zeros(m.Int64, batches * image_size) for name in _image_names(plan)}
 
     def deposit(name, index, value, mask):
-        dr.scatter_reduce(dr.ReduceOp.Add, images[name], value, m.UInt32(index), mask)
+        fixed = m.Int64(dr.round(m.Float64(value) * IMAGE_FIXED_POINT_SCALE))
+        dr.scatter_reduce(dr.ReduceOp.Add, images[name], fixed, m.UInt32(index), mask)
 
     if lane_photons > 1:
         return _trace_drjit_lanes(plan, phase, n, seed, chunk, batches, image_size, lane_photons, m,
@@ -783,8 +801,7 @@ def _trace_drjit(plan, phase, n, seed, chunk, batches, image_size, backend_name,
     tallies += [dr.sum(dr.square(final[9])), dr.sum(dr.square(final[10]))]
     dr.eval(*images.values(), *tallies)
     totals = np.array([float(t[0]) if dr.width(t) else 0.0 for t in tallies])
-    return ({k: np.asarray(v, dtype=np.float64) for k, v in images.items()}, totals,
-            _round_robin_counts(n, batches))
+    return _from_fixed_point(images), totals, _round_robin_counts(n, batches)
 
 
 #: Consecutive lanes that share a batch in the lane loop, so that one SIMD
@@ -874,7 +891,7 @@ def _trace_drjit_lanes(plan, phase, n, seed, chunk, batches, image_size, lane_ph
     tallies = [dr.sum(t) for t in tallies]
     dr.eval(*images.values(), *tallies)
     totals = np.array([float(t[0]) if dr.width(t) else 0.0 for t in tallies])
-    return ({k: np.asarray(v, dtype=np.float64) for k, v in images.items()}, totals, counts)
+    return _from_fixed_point(images), totals, counts
 
 
 def render_slab(scene: SlabScene, medium: Medium, settings: TracerSettings | None = None,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import iadpython
 import numpy as np
@@ -78,21 +79,21 @@ def test_energy_is_conserved(medium):
 
 @pytest.mark.parametrize("backend", ["default", "numpy"])
 def test_same_seed_same_image_and_a_new_seed_a_new_one(backend):
-    # The random walks are identical for one seed. On a multi-threaded JIT
-    # backend the float32 image sums are formed in whatever order the threads
-    # finish, so two runs agree to float32 rounding (1e-5 relative), not
-    # bit for bit; numpy is bit-identical. A new seed differs at the noise level.
+    # The random walks are identical for one seed, and so is the image, bit for bit, on every
+    # backend: a multi-threaded JIT backend's threads deposit in whatever order they finish, into
+    # fixed-point sums whose integer additions do not depend on it (with float32 sums two runs
+    # differed by ~1e-8, which a fit's polish amplified: soap_mix, session 31). Several chunks, so
+    # the chunks' sums are added too. A new seed differs at the noise level.
     backend = None if backend == "default" else backend
     scene = SlabScene(image_shape=(24, 24), pixel_pitch_mm=0.3)
     medium = MEDIA[0]
-    a = render_slab(scene, medium, TracerSettings(photons=20_000, seed=5), backend=backend)
-    b = render_slab(scene, medium, TracerSettings(photons=20_000, seed=5), backend=backend)
-    c = render_slab(scene, medium, TracerSettings(photons=20_000, seed=6), backend=backend)
-    if a.backend == "numpy":
-        np.testing.assert_array_equal(a.radiance, b.radiance)
-        assert a.reflectance == b.reflectance
-    np.testing.assert_allclose(a.radiance, b.radiance, rtol=1e-5, atol=1e-6 * a.radiance.max())
-    assert a.reflectance == pytest.approx(b.reflectance, rel=1e-5)
+    settings = TracerSettings(photons=60_000, seed=5, chunk_photons=16_384)
+    a = render_slab(scene, medium, settings, backend=backend)
+    b = render_slab(scene, medium, settings, backend=backend)
+    c = render_slab(scene, medium, replace(settings, seed=6), backend=backend)
+    np.testing.assert_array_equal(a.radiance, b.radiance)
+    np.testing.assert_array_equal(a.stderr, b.stderr)
+    assert a.reflectance == b.reflectance
     assert a.events == b.events
     glow = a.radiance > 0.1 * a.radiance.max()
     assert np.median(np.abs(a.radiance - c.radiance)[glow] / a.stderr[glow]) > 0.3
