@@ -657,8 +657,10 @@ def global_fit(measurement: Measurement, family: Family, settings: FitSettings |
         glob.set_maxeval(int(settings.global_evaluations))
         glob.set_population(max(10 * (dim + 1) // 2, dim + 2))
         glob.set_local_optimizer(nlopt.opt(nlopt.LN_BOBYQA, dim))
-        x, code = _search(model, glob, first, settings.photons, settings.seed, "global", status, progress)
+        x, code = _search(model, glob, first, settings.photons, settings.seed, "global", status, progress,
+                          similarity=family.fit_medium)
         status["global"]["method"] = "crs2"
+        status["global"]["coordinates"] = "similarity" if family.fit_medium else "unit"
     result = _result(family, x, code > 0, status, renders + model.renders, time.perf_counter() - started)
     if verify:
         result = verify_fit(model, result, GLOBAL_VERIFY_PHOTONS_FACTOR * settings.photons,
@@ -787,7 +789,9 @@ def continue_fit(measurement: Measurement, family: Family, result: FitResult,
         local.set_maxeval(int(settings.local_evaluations))
         local.set_xtol_rel(settings.xtol_rel)
         local.set_initial_step(np.full(dim, 0.05))
-        x, code = _search(model, local, start, factor * settings.photons, settings.seed, "local", status, progress)
+        x, code = _search(model, local, start, factor * settings.photons, settings.seed, "local", status, progress,
+                          similarity=family.fit_medium)
+        status["local"]["coordinates"] = "similarity" if family.fit_medium else "unit"
     out = _result(family, x, bool(result.success and code > 0), status, result.nfev, 0.0)
     local_optimum = out
     if polish:
@@ -834,7 +838,7 @@ def _kept_polish(model: ForwardModel, before: FitResult, after: FitResult) -> Fi
 
 
 def _search(model: ForwardModel, opt, start, photons: int, seed: int, stage: str, status: dict,
-            progress=None, appearance: bool = False):
+            progress=None, appearance: bool = False, similarity: bool = False):
     """Run NLopt ``opt`` from the unit-box point ``start`` on renders of ``photons`` photons: (unit x, code).
 
     Every render of the stage has the same seed (common random numbers); the reference weights
@@ -842,7 +846,11 @@ def _search(model: ForwardModel, opt, start, photons: int, seed: int, stage: str
     return code and message go into ``status[stage]``. NLopt searches the unit box, or with
     ``appearance`` the appearance coordinates (``Family.appearance_from_unit``: C-bar in place of the
     forward lobe's coordinate, C-bar in [0, the forward lobe's largest]), where a point with no phase
-    function of the family is infeasible.
+    function of the family is infeasible; with ``similarity`` (a fitted medium) the medium's sigma_s
+    coordinates are those of the reduced scattering coefficient and the effective attenuation
+    (``Family.similarity_from_unit``), where a point whose sigma_s or sigma_a would leave its range
+    is infeasible (not clipped onto it: clipped, soap_vmf's fit rendered at sigma_s 50 per mm and
+    took over 5 minutes; soap_hg's C-bar ended 0.11-0.14 off against 0.02-0.06, session 31).
     """
     family = model.family
     dim = family.dimension
@@ -854,7 +862,9 @@ def _search(model: ForwardModel, opt, start, photons: int, seed: int, stage: str
 
     def to_unit(point):
         point = np.asarray(point, dtype=float)
-        return family.unit_from_appearance(point) if appearance else point
+        if appearance:
+            point = family.unit_from_appearance(point)
+        return family.unit_from_similarity(point) if similarity else point
 
     def objective(point, grad):
         unit = to_unit(point)
@@ -875,7 +885,8 @@ def _search(model: ForwardModel, opt, start, photons: int, seed: int, stage: str
     opt.set_upper_bounds(upper)
     opt.set_min_objective(objective)
     start = np.clip(np.asarray(start, dtype=float), 1e-6, 1 - 1e-6)
-    first = np.clip(family.appearance_from_unit(start) if appearance else start, lower + 1e-6, upper - 1e-6)
+    first = family.similarity_from_unit(start) if similarity else start
+    first = np.clip(family.appearance_from_unit(first) if appearance else first, lower + 1e-6, upper - 1e-6)
     try:
         x = to_unit(opt.optimize(first))
         code = opt.last_optimize_result()
@@ -943,9 +954,10 @@ def _polish(model: ForwardModel, result: FitResult, settings: FitSettings, progr
     appearance = family.dimension > 1
     polish.set_initial_step(np.full(family.dimension, POLISH_APPEARANCE_STEP if appearance else POLISH_STEP))
     x, code = _search(model, polish, family.to_unit(values), photons, settings.seed + POLISH_SEED_OFFSET, "polish",
-                      status, progress, appearance=appearance)
+                      status, progress, appearance=appearance, similarity=family.fit_medium)
     status["polish"]["method"] = "bobyqa"
-    status["polish"]["coordinates"] = "appearance" if appearance else "unit"
+    status["polish"]["coordinates"] = ("appearance" if appearance else "unit") + (
+        "+similarity" if family.fit_medium else "")
     return _moved(result, family, x, model.renders - renders, bool(result.success and code > 0), status)
 
 

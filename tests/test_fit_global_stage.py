@@ -50,7 +50,8 @@ def test_a_single_lobes_global_stage_trisects_its_interval_onto_a_narrow_peak(mo
 
 
 def test_a_lobe_fitted_with_its_medium_keeps_crs2_from_its_start(monkeypatch):
-    # a lobe of several parameters (its medium's too) keeps CRS2, whose population starts at the start
+    # a lobe of several parameters (its medium's too) keeps CRS2, whose population starts at the start;
+    # it searches the similarity coordinates (Family.similarity_from_unit)
     settings = FitSettings(global_evaluations=12)
     fam = family("vmf", fit_medium=True)
     model = ForwardModel(load_measurement(SAMPLES / "soap_hg.dng"), fam)
@@ -60,5 +61,8 @@ def test_a_lobe_fitted_with_its_medium_keeps_crs2_from_its_start(monkeypatch):
     start = fam.from_unit(np.array([0.4, 0.5, 0.5]))
     result = global_fit(model.measurement, model.family, settings, verify=False, start=start)
     assert result.status["global"]["method"] == "crs2"
+    assert result.status["global"]["coordinates"] == "similarity"
     np.testing.assert_allclose(stand_in.calls[0][0], fam.to_unit(start), atol=1e-5)
-    assert len(stand_in.calls) == 12
+    # CRS2's 12 evaluations, in the similarity coordinates: a point whose medium leaves its range
+    # is not rendered (4 of the 12 rendered here)
+    assert 2 <= len(stand_in.calls) <= 12

@@ -114,3 +114,54 @@ def test_appearance_coordinates_have_no_point_where_the_forward_lobe_leaves_its_
     back = fam.unit_from_appearance(np.array([[0.5, w_unit[0]], [0.5, w_unit[1]]]))
     assert np.all(np.isnan(back[0]))
     np.testing.assert_allclose(fam.from_unit(back[1]), [0.5 / 0.6, 0.6])
+
+
+@pytest.mark.parametrize("name", list(FAMILIES))
+@pytest.mark.parametrize("fit_medium", [False, True])
+def test_similarity_coordinates_hold_the_reduced_scattering_and_the_effective_attenuation_and_round_trip(
+        name, fit_medium, rng):
+    # with the medium fitted, its coordinates become those of sigma_s' = sigma_s (1 - C-bar) and
+    # sigma_tr = sqrt(3 sigma_a (sigma_a + sigma_s')) on log scales over [1e-4, 100] and [1e-4, 50]
+    # per mm (C-bar from Family.phase, an independent path); the phase function's are kept; the
+    # inverse recovers the unit box to rounding. Without the medium they are the unit box itself
+    fam = family(name, fit_medium=fit_medium)
+    unit = rng.uniform(0.01, 0.99, size=(300, fam.dimension))
+    z = fam.similarity_from_unit(unit)
+    if not fit_medium:
+        np.testing.assert_array_equal(z, unit)
+        return
+    k = fam.names.index("sigma_s_per_mm")
+    values = np.array([fam.from_unit(u) for u in unit])
+    mean_cosine = np.array([fam.phase(v).mean_cosine for v in values])
+    reduced = np.exp(np.log(1e-4) + z[:, k] * (np.log(100.0) - np.log(1e-4)))
+    sigma_tr = np.exp(np.log(1e-4) + z[:, k + 1] * (np.log(50.0) - np.log(1e-4)))
+    sigma_s, sigma_a = values[:, k], values[:, k + 1]
+    np.testing.assert_allclose(reduced, sigma_s * (1.0 - mean_cosine), rtol=1e-9)
+    np.testing.assert_allclose(sigma_tr, np.sqrt(3.0 * sigma_a * (sigma_a + reduced)), rtol=1e-9)
+    np.testing.assert_array_equal(z[:, :k], unit[:, :k])
+    np.testing.assert_allclose(fam.unit_from_similarity(z), unit, atol=1e-10)
+    assert fam.unit_from_similarity(z[0]).shape == (fam.dimension,)
+
+
+def _similarity_point(g: float, reduced: float, sigma_tr: float) -> np.ndarray:
+    fam = family("hg", fit_medium=True)
+    scale = lambda v, lo, hi: (np.log(v) - np.log(lo)) / (np.log(hi) - np.log(lo))  # noqa: E731
+    return np.array([fam.parameters[0].unit_from_values(g), scale(reduced, 1e-4, 100.0), scale(sigma_tr, 1e-4, 50.0)])
+
+
+def test_similarity_coordinates_have_no_point_where_the_medium_leaves_its_range():
+    fam = family("hg", fit_medium=True)
+    # sigma_s' = 2 per mm at g 0.98 needs sigma_s = 100 > 50; at g 0.5, sigma_s = 4
+    assert np.all(np.isnan(fam.unit_from_similarity(_similarity_point(0.98, 2.0, 1.0))))
+    sigma_s, sigma_a = fam.from_unit(fam.unit_from_similarity(_similarity_point(0.5, 2.0, 1.0)))[1:]
+    assert sigma_s == pytest.approx(4.0)
+    assert 3.0 * sigma_a * (sigma_a + 2.0) == pytest.approx(1.0)  # the root of the diffusion's sigma_tr
+    # sigma_tr 1e-3 with sigma_s' 50 needs sigma_a = 6.7e-9 < 1e-4
+    assert np.all(np.isnan(fam.unit_from_similarity(_similarity_point(0.5, 50.0, 1e-3))))
+
+
+def test_clipped_similarity_coordinates_put_the_medium_on_its_range():
+    # a search's box: sigma_s' = 2 per mm at g 0.98 (sigma_s 100) goes to sigma_s = 50
+    fam = family("hg", fit_medium=True)
+    g, sigma_s, sigma_a = fam.from_unit(fam.unit_from_similarity(_similarity_point(0.98, 2.0, 1.0), clip=True))
+    assert g == pytest.approx(0.98) and sigma_s == pytest.approx(50.0) and 1e-4 <= sigma_a <= 5.0

@@ -103,6 +103,12 @@ _G_BACKWARD = Parameter("g_b", -0.95, 0.0)
 _KAPPA_BACKWARD = Parameter("kappa_b", -150.0, -0.05, log=True)
 _MEDIUM = (Parameter("sigma_s_per_mm", 0.05, 50.0, log=True),
            Parameter("sigma_a_per_mm", 1e-4, 5.0, log=True))
+#: The reduced scattering coefficient sigma_s (1 - C-bar) of the similarity coordinates: sigma_s's
+#: range times 1 - C-bar over C-bar in [-1, the vMF lobe's largest, 0.9933] (3.3e-4 to 100).
+_REDUCED_SCATTERING = Parameter("reduced_sigma_s_per_mm", 1e-4, 100.0, log=True)
+#: The effective attenuation sqrt(3 sigma_a (sigma_a + sigma_s')) of the similarity coordinates: over
+#: sigma_a's and sigma_s''s ranges, 2.4e-4 to 40 per mm.
+_EFFECTIVE_ATTENUATION = Parameter("sigma_tr_per_mm", 1e-4, 50.0, log=True)
 
 
 def _lobe(kind: str, value: float) -> PhaseFunction:
@@ -250,6 +256,64 @@ class Family:
         unit[:, 0] = self.parameters[0].unit_from_values(value)
         unit[~ok] = np.nan
         return unit.reshape(z.shape)
+
+    def similarity_from_unit(self, unit) -> np.ndarray:
+        """Unit-box points -> similarity coordinates (rows are points): with the medium fitted, its
+        coordinates replaced by those of the reduced scattering coefficient sigma_s' = sigma_s
+        (1 - C-bar) and of the diffusion's effective attenuation sigma_tr = sqrt(3 sigma_a (sigma_a +
+        sigma_s')), on log scales (``_REDUCED_SCATTERING``, ``_EFFECTIVE_ATTENUATION``); the unit box
+        without it.
+
+        The similarity relation [Wyman1989]_: a slab's diffuse glow far from the entry point depends
+        on sigma_s and the phase function through sigma_s' (and sigma_a), and with the exposure
+        profiled out its decay is set by sigma_tr [Farrell1992]_. So the likelihood of a lobe with its
+        medium has curved ridges across the unit box's g, sigma_s and sigma_a axes (soap_hg: log L
+        -30,500 at the truth's g 0.5, sigma_s 0.99; -32,000 at g 0.3 with sigma_s 0.71; CRS2 in the
+        unit box ended at g 0.18 with sigma_s 0.54 and at g 0.91 with 3.9, session 31); here they
+        follow the axes. The phase function's coordinates are kept.
+
+        .. [Wyman1989] D. R. Wyman, M. S. Patterson, J. Bonen, "Similarity relations for the
+           interaction parameters in radiation transport", Appl. Opt. 28 (1989) 5243.
+        .. [Farrell1992] T. J. Farrell, M. S. Patterson, B. Wilson, "A diffusion theory model of
+           spatially resolved, steady-state diffuse reflectance", Med. Phys. 19 (1992) 879.
+        """
+        unit = np.asarray(unit, dtype=np.float64)
+        rows = np.atleast_2d(unit).copy()
+        if self.fit_medium:
+            k = self.dimension - 2
+            c = self.appearance_from_unit(rows)[:, 0]
+            sigma_s = self.parameters[k].values_from_unit(rows[:, k])
+            sigma_a = self.parameters[k + 1].values_from_unit(rows[:, k + 1])
+            reduced = sigma_s * (1.0 - c)
+            rows[:, k] = _REDUCED_SCATTERING.unit_from_values(reduced)
+            rows[:, k + 1] = _EFFECTIVE_ATTENUATION.unit_from_values(np.sqrt(3.0 * sigma_a * (sigma_a + reduced)))
+        return rows.reshape(unit.shape)
+
+    def unit_from_similarity(self, z, clip: bool = False) -> np.ndarray:
+        """Similarity coordinates -> unit-box points (:meth:`similarity_from_unit`); NaN rows where
+        sigma_s = sigma_s' / (1 - C-bar) or sigma_a (the positive root of 3 sigma_a^2 + 3 sigma_a
+        sigma_s' = sigma_tr^2) leaves its range, or where a row is NaN already. With ``clip`` they are
+        clipped to their ranges instead."""
+        z = np.asarray(z, dtype=np.float64)
+        rows = np.atleast_2d(z).copy()
+        if self.fit_medium:
+            k = self.dimension - 2
+            c = self.appearance_from_unit(rows)[:, 0]
+            reduced = _REDUCED_SCATTERING.values_from_unit(rows[:, k])
+            sigma_tr = _EFFECTIVE_ATTENUATION.values_from_unit(rows[:, k + 1])
+            # the root without cancellation: 2 sigma_tr^2 / (3 sigma_s' + sqrt(9 sigma_s'^2 + 12 sigma_tr^2))
+            sigma_a = 2.0 * sigma_tr**2 / (3.0 * reduced + np.sqrt(9.0 * reduced**2 + 12.0 * sigma_tr**2))
+            with np.errstate(divide="ignore", invalid="ignore"):
+                sigma_s = reduced / (1.0 - c)
+            ps, pa = self.parameters[k], self.parameters[k + 1]
+            ok = np.all(np.isfinite(rows), axis=1) & (c < 1.0)
+            if clip:
+                sigma_s, sigma_a = np.clip(sigma_s, ps.lo, ps.hi), np.clip(sigma_a, pa.lo, pa.hi)
+            ok &= (sigma_s >= ps.lo) & (sigma_s <= ps.hi) & (sigma_a >= pa.lo) & (sigma_a <= pa.hi)
+            rows[:, k] = ps.unit_from_values(np.where(ok, sigma_s, ps.lo))
+            rows[:, k + 1] = pa.unit_from_values(np.where(ok, sigma_a, pa.lo))
+            rows[~ok] = np.nan
+        return rows.reshape(z.shape)
 
     @property
     def nested_lobe(self) -> str | None:
