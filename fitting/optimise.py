@@ -21,7 +21,15 @@ three stages with a growing photon budget:
    (:func:`appearance_screen_size` points with C-bar within
    ``APPEARANCE_SCREEN_HALF_WIDTH`` of the lobe's): its 30,000-photon renders
    cannot rank its mixtures (soap_mix: CRS2 left the truth's basin for 3 of 5
-   seeds), and the lobe's optimum tells C-bar, the best-determined coordinate;
+   seeds), and the lobe's optimum tells C-bar, the best-determined coordinate.
+   A lobe with its medium is screened and raced in the **similarity
+   coordinates** (``Family.similarity_from_unit``: the reduced scattering
+   coefficient and the effective attenuation in place of sigma_s and sigma_a),
+   along whose axes its likelihood's ridges lie; the local stage and the polish
+   search them too (CRS2 in the unit box ended on the ridges 0.31-0.34 off in
+   C-bar on soap_hg and soap_vmf, and in these coordinates 0.02-0.11 off, its
+   luckiest render at 80 or 120 evaluations; screened, soap_hg's seeds 1 and 2
+   ended 0.010 and 0.002 off, session 31);
 2. **local**: NLopt ``LN_BOBYQA`` from the global optimum, with
    ``LOCAL_PHOTONS_FACTOR`` (2) x the photons (``SCREEN_LOCAL_PHOTONS_FACTOR`` (16) x after
    screening the unit box), relative tolerance ``xtol_rel`` on the unit coordinates and at
@@ -628,7 +636,8 @@ def global_fit(measurement: Measurement, family: Family, settings: FitSettings |
     ``fitting.model_selection`` passes the one it has), any other family at the unit box's centre.
     A two-component family is screened and raced (:func:`screen_and_race`): in the unit box when the
     start's C-bar is at least ``SCREEN_MEAN_COSINE``, about the start's C-bar otherwise; a lobe of one
-    parameter is searched by DIRECT-L, one with the medium by CRS2.
+    parameter is searched by DIRECT-L, one with the medium screened and raced in the similarity
+    coordinates; CRS2 searches what is left (a lobe of one parameter with a given start).
     """
     settings = settings or FitSettings()
     model = ForwardModel(measurement, family)
@@ -651,6 +660,8 @@ def global_fit(measurement: Measurement, family: Family, settings: FitSettings |
         glob.set_maxeval(int(min(settings.global_evaluations, DIRECT_EVALUATIONS)))
         x, code = _search(model, glob, first, settings.photons, settings.seed, "global", status, progress)
         status["global"]["method"] = "direct_l"
+    elif family.fit_medium:
+        x, code = screen_and_race(model, first, settings, status, progress, similarity=True), nlopt.SUCCESS
     else:
         nlopt.srand(int(settings.seed))  # CRS2's own random numbers: a fit is reproducible
         glob = nlopt.opt(nlopt.GN_CRS2_LM, dim)
@@ -676,7 +687,7 @@ def nested_start(family: Family, lobe: FitResult) -> np.ndarray:
 
 
 def screen_and_race(model: ForwardModel, first, settings: FitSettings, status: dict, progress=None,
-                    about_mean_cosine: bool = False):
+                    about_mean_cosine: bool = False, similarity: bool = False):
     """The global stage by screening and racing: for renders too noisy for CRS2 (unit-box point).
 
     The start ``first`` and a scrambled Sobol sample (``scipy.stats.qmc.Sobol`` seeded by
@@ -713,6 +724,8 @@ def screen_and_race(model: ForwardModel, first, settings: FitSettings, status: d
         n_points = int(min(SCREEN_MAX_POINTS, SCREEN_POINTS_BASE * 2**dim))
         keep = max(1, int(round(SCREEN_RACE_FRACTION * n_points)))
         sample = qmc.Sobol(dim, scramble=True, seed=seed).random(n_points)
+        if similarity:  # NaN rows: the medium leaves its range there
+            sample = family.unit_from_similarity(sample)
     points = np.vstack([start, sample])
     scores = np.full(len(points), -math.inf)
     for k, point in enumerate(points):
@@ -736,7 +749,8 @@ def screen_and_race(model: ForwardModel, first, settings: FitSettings, status: d
         if progress is not None:
             progress({"stage": "global", "nfev": model.renders, "best_log_likelihood": winner_log_likelihood})
     status["global"] = {"code": int(nlopt.SUCCESS), "message": "screened and raced",
-                        "method": "appearance_screen" if about_mean_cosine else "screen",
+                        "method": ("appearance_screen" if about_mean_cosine
+                                   else "similarity_screen" if similarity else "screen"),
                         "photons": photons, "points": int(n_points), "scored": int(np.isfinite(scores).sum()),
                         "raced": len(raced), "race_photons": int(race_photons),
                         "race_lower_bound": float(winner_value)}
@@ -752,9 +766,9 @@ def appearance_screen_size(dim: int) -> tuple[int, int]:
 
 
 def screened(status: dict) -> bool:
-    """Whether the global stage screened and raced the unit box (:func:`screen_and_race`): a sharp
-    two-component fit."""
-    return status.get("global", {}).get("method") == "screen"
+    """Whether the global stage screened and raced the unit box or the similarity coordinates
+    (:func:`screen_and_race`): a sharp two-component fit, a lobe with its medium."""
+    return status.get("global", {}).get("method") in ("screen", "similarity_screen")
 
 
 def screened_about_mean_cosine(status: dict) -> bool:

@@ -49,20 +49,42 @@ def test_a_single_lobes_global_stage_trisects_its_interval_onto_a_narrow_peak(mo
     assert all(c[2] == seed and c[3] for c in stand_in.calls)
 
 
-def test_a_lobe_fitted_with_its_medium_keeps_crs2_from_its_start(monkeypatch):
-    # a lobe of several parameters (its medium's too) keeps CRS2, whose population starts at the start;
-    # it searches the similarity coordinates (Family.similarity_from_unit)
-    settings = FitSettings(global_evaluations=12)
-    fam = family("vmf", fit_medium=True)
+#: soap_hg's truth (g, sigma_s, sigma_a per mm), and the stand-in's widths in the similarity coordinates
+MEDIUM_TRUTH, SIMILARITY_WIDTHS = [0.5, 0.99, 0.01], np.array([0.3, 0.05, 0.05])
+
+
+class SimilarityRidges(AnalyticRenders):
+    """A lobe with its medium in shape: log L peaked at ``MEDIUM_TRUTH``, sharp in the reduced
+    scattering coefficient's and the effective attenuation's coordinates and broad in g's (the
+    similarity relation's ridges, ``Family.similarity_from_unit``), with a jackknife error of 50."""
+
+    def value(self, unit, seed):
+        fam = self.model.family
+        d = (fam.similarity_from_unit(unit) - fam.similarity_from_unit(fam.to_unit(MEDIUM_TRUTH))) / SIMILARITY_WIDTHS
+        return -30_000.0 - 1e4 * float(d @ d)
+
+
+def test_a_lobe_fitted_with_its_medium_is_screened_and_raced_in_the_similarity_coordinates(monkeypatch):
+    # CRS2 in the unit box ended on the ridges far from the truth (soap_hg C-bar 0.31-0.34 off),
+    # and with more evaluations on its luckiest render (session 31): the screen samples the
+    # similarity coordinates, whose points with a medium out of range are not rendered, scores the
+    # start first, and races its best on a fresh seed; the winner is within the sample's spacing
+    # (256 points in three dimensions: 0.16 an axis) of the truth along the sharp axes
+    fam = family("hg", fit_medium=True)
     model = ForwardModel(load_measurement(SAMPLES / "soap_hg.dng"), fam)
-    stand_in = NarrowPeak(model)
+    stand_in = SimilarityRidges(model)
     stand_in.install(monkeypatch)
+    monkeypatch.setattr(model, "log_likelihood_stderr", lambda render: 50.0)
     monkeypatch.setattr(optimise, "ForwardModel", lambda measurement, f: model)
     start = fam.from_unit(np.array([0.4, 0.5, 0.5]))
-    result = global_fit(model.measurement, model.family, settings, verify=False, start=start)
-    assert result.status["global"]["method"] == "crs2"
-    assert result.status["global"]["coordinates"] == "similarity"
+    result = global_fit(model.measurement, model.family, FitSettings(), verify=False, start=start)
+    status = result.status["global"]
+    assert status["method"] == "similarity_screen"
     np.testing.assert_allclose(stand_in.calls[0][0], fam.to_unit(start), atol=1e-5)
-    # CRS2's 12 evaluations, in the similarity coordinates: a point whose medium leaves its range
-    # is not rendered (4 of the 12 rendered here)
-    assert 2 <= len(stand_in.calls) <= 12
+    assert status["points"] == 256 and 30 < status["scored"] < 256  # the rest leave the medium's range
+    assert {c[2] for c in stand_in.calls} == {FitSettings().seed, FitSettings().seed + optimise.SCREEN_RACE_SEED_OFFSET}
+    z = fam.similarity_from_unit(fam.to_unit([result.parameters[n] for n in fam.names]))
+    truth = fam.similarity_from_unit(fam.to_unit(MEDIUM_TRUTH))
+    assert np.all(np.abs(z - truth)[1:] < 0.08), (z, truth)
+    assert stand_in.value(fam.to_unit([result.parameters[n] for n in fam.names]), 0) > stand_in.value(
+        fam.to_unit(start), 0)
