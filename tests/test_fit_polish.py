@@ -118,6 +118,28 @@ def test_a_fit_meets_the_issues_accuracy_on_the_samples(name):
 
 
 @pytest.mark.slow
+@pytest.mark.skipif(not FULL, reason="a lobe with its medium takes ~3 minutes to fit: SLABFIT_SLOW=full")
+def test_a_lobe_fitted_with_its_medium_meets_the_issues_accuracy_and_finds_the_medium():
+    # soap_hg (hg:0.5, sigma_s 0.99, sigma_a 0.01 per mm) with `--fit-medium`: screened and raced
+    # in the similarity coordinates (Family.similarity_from_unit). Measured, session 31: seed 1
+    # C-bar +0.010, D_C +0.010, sigma_s 0.980, sigma_a 0.0114 (140 s alone); seed 2
+    # -0.002, -0.002, 0.999, 0.0097. CRS2 in the unit box: C-bar -0.307, sigma_s 0.60. sigma_a is
+    # the loosest (the glow's decay tells sigma_tr, and sigma_s' the near field): within 20 %
+    import json
+
+    from renderer.phase import parse_phase
+
+    truth = json.loads((SAMPLES / "soap_hg.truth.json").read_text())
+    phase = parse_phase(truth["phase"])
+    fit = fit_family(load_measurement(SAMPLES / "soap_hg.dng"), family("hg", fit_medium=True), FitSettings())
+    assert fit.status["global"]["method"] == "similarity_screen"
+    assert abs(fit.mean_cosine - phase.mean_cosine) <= 0.02
+    assert abs(fit.D_C - phase.D_C) <= 0.05
+    assert fit.parameters["sigma_s_per_mm"] == pytest.approx(truth["sigma_s_per_mm"], rel=0.1)
+    assert fit.parameters["sigma_a_per_mm"] == pytest.approx(truth["sigma_a_per_mm"], rel=0.2)
+
+
+@pytest.mark.slow
 @pytest.mark.skipif(not FULL, reason="a three-parameter posterior takes ~3 minutes: SLABFIT_SLOW=full")
 def test_the_posterior_of_the_two_lobe_soap_sample_covers_its_truth():
     # soap_mix (0.8*hg:0.6+0.2*hg:-0.6, C-bar 0.36, D_C 1.531; 64M photons, render noise 0.7 % per lit

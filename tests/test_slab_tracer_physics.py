@@ -87,7 +87,7 @@ def test_same_seed_same_image_and_a_new_seed_a_new_one(backend):
     backend = None if backend == "default" else backend
     scene = SlabScene(image_shape=(24, 24), pixel_pitch_mm=0.3)
     medium = MEDIA[0]
-    settings = TracerSettings(photons=60_000, seed=5, chunk_photons=16_384)
+    settings = TracerSettings(photons=20_000, seed=5, chunk_photons=8_192)
     a = render_slab(scene, medium, settings, backend=backend)
     b = render_slab(scene, medium, settings, backend=backend)
     c = render_slab(scene, medium, replace(settings, seed=6), backend=backend)
