@@ -668,10 +668,8 @@ def global_fit(measurement: Measurement, family: Family, settings: FitSettings |
         glob.set_maxeval(int(settings.global_evaluations))
         glob.set_population(max(10 * (dim + 1) // 2, dim + 2))
         glob.set_local_optimizer(nlopt.opt(nlopt.LN_BOBYQA, dim))
-        x, code = _search(model, glob, first, settings.photons, settings.seed, "global", status, progress,
-                          similarity=family.fit_medium)
+        x, code = _search(model, glob, first, settings.photons, settings.seed, "global", status, progress)
         status["global"]["method"] = "crs2"
-        status["global"]["coordinates"] = "similarity" if family.fit_medium else "unit"
     result = _result(family, x, code > 0, status, renders + model.renders, time.perf_counter() - started)
     if verify:
         result = verify_fit(model, result, GLOBAL_VERIFY_PHOTONS_FACTOR * settings.photons,

@@ -158,10 +158,3 @@ def test_similarity_coordinates_have_no_point_where_the_medium_leaves_its_range(
     assert 3.0 * sigma_a * (sigma_a + 2.0) == pytest.approx(1.0)  # the root of the diffusion's sigma_tr
     # sigma_tr 1e-3 with sigma_s' 50 needs sigma_a = 6.7e-9 < 1e-4
     assert np.all(np.isnan(fam.unit_from_similarity(_similarity_point(0.5, 50.0, 1e-3))))
-
-
-def test_clipped_similarity_coordinates_put_the_medium_on_its_range():
-    # a search's box: sigma_s' = 2 per mm at g 0.98 (sigma_s 100) goes to sigma_s = 50
-    fam = family("hg", fit_medium=True)
-    g, sigma_s, sigma_a = fam.from_unit(fam.unit_from_similarity(_similarity_point(0.98, 2.0, 1.0), clip=True))
-    assert g == pytest.approx(0.98) and sigma_s == pytest.approx(50.0) and 1e-4 <= sigma_a <= 5.0

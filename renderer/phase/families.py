@@ -289,11 +289,10 @@ class Family:
             rows[:, k + 1] = _EFFECTIVE_ATTENUATION.unit_from_values(np.sqrt(3.0 * sigma_a * (sigma_a + reduced)))
         return rows.reshape(unit.shape)
 
-    def unit_from_similarity(self, z, clip: bool = False) -> np.ndarray:
+    def unit_from_similarity(self, z) -> np.ndarray:
         """Similarity coordinates -> unit-box points (:meth:`similarity_from_unit`); NaN rows where
         sigma_s = sigma_s' / (1 - C-bar) or sigma_a (the positive root of 3 sigma_a^2 + 3 sigma_a
-        sigma_s' = sigma_tr^2) leaves its range, or where a row is NaN already. With ``clip`` they are
-        clipped to their ranges instead."""
+        sigma_s' = sigma_tr^2) leaves its range, or where a row is NaN already."""
         z = np.asarray(z, dtype=np.float64)
         rows = np.atleast_2d(z).copy()
         if self.fit_medium:
@@ -306,10 +305,8 @@ class Family:
             with np.errstate(divide="ignore", invalid="ignore"):
                 sigma_s = reduced / (1.0 - c)
             ps, pa = self.parameters[k], self.parameters[k + 1]
-            ok = np.all(np.isfinite(rows), axis=1) & (c < 1.0)
-            if clip:
-                sigma_s, sigma_a = np.clip(sigma_s, ps.lo, ps.hi), np.clip(sigma_a, pa.lo, pa.hi)
-            ok &= (sigma_s >= ps.lo) & (sigma_s <= ps.hi) & (sigma_a >= pa.lo) & (sigma_a <= pa.hi)
+            ok = (np.all(np.isfinite(rows), axis=1) & (c < 1.0) & (sigma_s >= ps.lo) & (sigma_s <= ps.hi)
+                  & (sigma_a >= pa.lo) & (sigma_a <= pa.hi))
             rows[:, k] = ps.unit_from_values(np.where(ok, sigma_s, ps.lo))
             rows[:, k + 1] = pa.unit_from_values(np.where(ok, sigma_a, pa.lo))
             rows[~ok] = np.nan
