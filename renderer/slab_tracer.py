@@ -755,9 +755,24 @@ IMAGE_FIXED_POINT_SCALE = 2.0 ** 32
 
 
 def _from_fixed_point(images) -> dict:
-    """The fixed-point image sums of the JIT backend (``IMAGE_FIXED_POINT_SCALE``) as float64."""
-    return {k: np.asarray(v, dtype=np.int64).astype(np.float64) / IMAGE_FIXED_POINT_SCALE
-            for k, v in images.items()}
+    """The fixed-point image sums of the JIT backend (``IMAGE_FIXED_POINT_SCALE``) as float64.
+
+    Deposits are non-negative, so a negative sum means the int64 overflowed: a pixel's sum passed
+    2^63 units and wrapped, or one deposit was out of range or NaN (converted to -2^63). That raises
+    rather than returning a wrong image.
+    """
+    out = {}
+    for name, value in images.items():
+        fixed = np.asarray(value, dtype=np.int64)
+        bad = np.flatnonzero(fixed < 0)
+        if bad.size:
+            raise OverflowError(
+                f"the fixed-point sum of image {name!r} overflowed int64 in {bad.size} pixel(s) (first at "
+                f"flat index {bad[0]}): a pixel's deposits passed {2.0 ** 63 / IMAGE_FIXED_POINT_SCALE:.3g} "
+                f"within one chunk or a deposit was not finite; render with a smaller "
+                f"TracerSettings.chunk_photons")
+        out[name] = fixed.astype(np.float64) / IMAGE_FIXED_POINT_SCALE
+    return out
 
 
 def _trace_drjit(plan, phase, n, seed, chunk, batches, image_size, backend_name, lane_photons=1):

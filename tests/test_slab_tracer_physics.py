@@ -99,6 +99,27 @@ def test_same_seed_same_image_and_a_new_seed_a_new_one(backend):
     assert np.median(np.abs(a.radiance - c.radiance)[glow] / a.stderr[glow]) > 0.3
 
 
+def test_an_overflowed_fixed_point_image_sum_raises_rather_than_wrapping():
+    # The JIT backend sums deposits as int64 (deposit x 2^32). A pixel that passes 2^63 units wraps
+    # to a negative sum, and an out-of-range or NaN deposit converts to -2^63: both are named.
+    from renderer.backend import dr_array_module
+    from renderer.slab_tracer import IMAGE_FIXED_POINT_SCALE, _from_fixed_point
+
+    import drjit as dr
+
+    m = dr_array_module("llvm")
+    summed = dr.zeros(m.Int64, 3)
+    deposits = m.Float64([2.0 ** 30, 2.0 ** 30, 1.0, float("nan"), 0.5])
+    dr.scatter_reduce(dr.ReduceOp.Add, summed, m.Int64(dr.round(deposits * IMAGE_FIXED_POINT_SCALE)),
+                      m.UInt32([0, 0, 1, 2, 2]))
+    with pytest.raises(OverflowError, match=r"'radiance'.*2 pixel\(s\).*chunk_photons"):
+        _from_fixed_point({"radiance": summed})
+    fine = dr.zeros(m.Int64, 2)
+    dr.scatter_reduce(dr.ReduceOp.Add, fine, m.Int64(dr.round(m.Float64([0.25, 1.5]) * IMAGE_FIXED_POINT_SCALE)),
+                      m.UInt32([0, 1]))
+    np.testing.assert_array_equal(_from_fixed_point({"radiance": fine})["radiance"], [0.25, 1.5])
+
+
 EXTREME_PHASES = ["hg:0.999", "hg:-0.999", "vmf:10000", "vmf:-10000", "iso", "0.5*vmf:10000+0.5*hg:-0.999"]
 
 
