@@ -377,6 +377,19 @@ SCREEN_RACE_FRACTION = 3 / 32
 SCREEN_RACE_PHOTONS_FACTOR = 8
 SCREEN_RACE_SEED_OFFSET = 3000
 SCREEN_RACE_STDERRS = 2.0
+#: Racing's elimination [Maron1994]_: a screened point whose score + ``SCREEN_PRUNE_STDERRS`` jackknife
+#: errors is below the largest score - as many of its own is not raced (the start always is). A
+#: render whose one batch holds a lucky bright path has that path's effect as its jackknife error,
+#: so a lucky score does not eliminate the basin. Measured (``benchmarks/results/fit_history.md``,
+#: session 32): a lobe with its medium (soap_hg) raced 24 points whose 30,000-photon order the race
+#: kept exactly, 10-50 x their errors apart, and three media of high albedo (2,500 scattering events
+#: a photon) cost 64 s of its 83; with the elimination it races one point and the start, and its fits
+#: (soap_hg seeds 1, 2, soap_vmf) are the same in 60-83 s instead of 134-182 s. The two-lobe race
+#: winners of wax_mix (seeds 1, 2) and soap_mix (1, 2) survive 3 errors; one of wax_mix's not 2.
+#:
+#: .. [Maron1994] O. Maron and A. W. Moore, "Hoeffding races: accelerating model selection search for
+#:    classification and function approximation", NIPS 6, 1994.
+SCREEN_PRUNE_STDERRS = 4.0
 #: The screen of the other two-component families (the start's C-bar below ``SCREEN_MEAN_COSINE``):
 #: ``APPEARANCE_SCREEN_POINTS_BASE`` x 2^d scrambled Sobol points for d parameters (64 for three, at most
 #: ``APPEARANCE_SCREEN_MAX_POINTS``) in appearance coordinates (``Family.appearance_from_unit``), C-bar within
@@ -693,7 +706,10 @@ def screen_and_race(model: ForwardModel, first, settings: FitSettings, status: d
     as weights. The sample spans the unit box (``SCREEN_POINTS_BASE`` x 2^d points, at most
     ``SCREEN_MAX_POINTS``; the best ``SCREEN_RACE_FRACTION`` are raced) or, with ``about_mean_cosine``,
     the appearance coordinates with C-bar within ``APPEARANCE_SCREEN_HALF_WIDTH`` of the start's
-    (:func:`appearance_screen_size`; points with no phase function of the family are skipped). The
+    (:func:`appearance_screen_size`; points with no phase function of the family are skipped), or
+    the similarity coordinates (``similarity``, ``Family.unit_from_similarity``: a lobe with its
+    medium; points whose medium leaves its range are skipped). Of those best, the points that
+    cannot be the best (``SCREEN_PRUNE_STDERRS``: racing's elimination) are dropped. The
     raced points and the start are scored again on a fresh seed with ``SCREEN_RACE_PHOTONS_FACTOR`` x
     the photons, and the point with the largest log L - ``SCREEN_RACE_STDERRS`` jackknife errors
     (:meth:`ForwardModel.log_likelihood_stderr`) is the stage's optimum.
@@ -725,17 +741,21 @@ def screen_and_race(model: ForwardModel, first, settings: FitSettings, status: d
         if similarity:  # NaN rows: the medium leaves its range there
             sample = family.unit_from_similarity(sample)
     points = np.vstack([start, sample])
-    scores = np.full(len(points), -math.inf)
+    scores, stderrs = np.full(len(points), -math.inf), np.zeros(len(points))
     for k, point in enumerate(points):
         if np.all(np.isfinite(point)):
             points[k] = np.clip(point, 1e-6, 1 - 1e-6)
             values = family.from_unit(points[k])
             if family.feasible(values):
-                like, _ = model.score(values, photons, seed, weighted=False)
-                scores[k] = like.log_likelihood if math.isfinite(like.log_likelihood) else -math.inf
+                like, render = model.score(values, photons, seed, weighted=False)
+                if math.isfinite(like.log_likelihood):
+                    scores[k], stderrs[k] = like.log_likelihood, model.log_likelihood_stderr(render)
         if progress is not None:
             progress({"stage": "global", "nfev": model.renders, "best_log_likelihood": float(np.max(scores))})
-    order = [int(k) for k in np.argsort(-scores)[:keep] if np.isfinite(scores[k])]
+    # racing's elimination: a point whose upper bound is below the best lower bound is not raced
+    best_lower = float(np.max(scores - SCREEN_PRUNE_STDERRS * stderrs))
+    plausible = scores + SCREEN_PRUNE_STDERRS * stderrs >= best_lower
+    order = [int(k) for k in np.argsort(-scores)[:keep] if np.isfinite(scores[k]) and plausible[k]]
     raced = (list(dict.fromkeys([0, *order])) if math.isfinite(scores[0]) else order) or [0]
     race_photons, race_seed = SCREEN_RACE_PHOTONS_FACTOR * photons, seed + SCREEN_RACE_SEED_OFFSET
     winner, winner_value, winner_log_likelihood = raced[0], -math.inf, -math.inf
@@ -750,7 +770,8 @@ def screen_and_race(model: ForwardModel, first, settings: FitSettings, status: d
                         "method": ("appearance_screen" if about_mean_cosine
                                    else "similarity_screen" if similarity else "screen"),
                         "photons": photons, "points": int(n_points), "scored": int(np.isfinite(scores).sum()),
-                        "raced": len(raced), "race_photons": int(race_photons),
+                        "raced": len(raced), "eliminated": int(np.isfinite(scores[1:]).sum() - np.sum(plausible[1:])),
+                        "race_photons": int(race_photons),
                         "race_lower_bound": float(winner_value)}
     return points[winner].copy()
 

@@ -17,7 +17,7 @@ class AnalyticRenders(ABC):
     """Scores ``value(unit, seed)`` for a :class:`ForwardModel`'s family, counting renders.
 
     ``calls`` records (unit point, photons, seed, weighted) of every score; subclasses define
-    :meth:`value`.
+    :meth:`value`. The render a score returns carries its ``unit`` point and ``seed``.
     """
 
     def __init__(self, model: ForwardModel):
@@ -33,7 +33,8 @@ class AnalyticRenders(ABC):
         self.calls.append((unit, photons, seed, weighted))
         self.model.renders += 1
         value = self.value(unit, seed)
-        return LikelihoodResult(log_likelihood=value, scale=1.0, chi2=-2 * value, n_pixels=1000), SimpleNamespace(skipped=())
+        return (LikelihoodResult(log_likelihood=value, scale=1.0, chi2=-2 * value, n_pixels=1000),
+                SimpleNamespace(skipped=(), unit=unit, seed=seed))
 
     def install(self, monkeypatch) -> None:
         """Put :meth:`score` in the model's place, and a shape class for its renders: "unknown" (no glow)."""

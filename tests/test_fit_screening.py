@@ -24,7 +24,9 @@ class StandIn(AnalyticRenders):
     """A stand-in for a family's renders: an analytic log-likelihood, peaked at ``BASIN``, plus
     bright-spike artefacts of one seed's random numbers (a sharp lobe's rare bright paths): on that
     seed a ``SPIKE_SHARE`` of the points, drawn by a hash of the point, score ``SPIKE`` higher;
-    with a jackknife error of 50 per render."""
+    with a jackknife error of 50 per render, and on a spiked render the spike's own size too: the
+    jackknife over batches of a render whose one batch holds the spike is the spike's effect
+    (leave-one-out values S B / (B - 1) above, B - 1 times, and the one without it: error |S|)."""
 
     def __init__(self, model: ForwardModel, spike_seed: int):
         super().__init__(model)
@@ -39,7 +41,8 @@ class StandIn(AnalyticRenders):
 
     def install(self, monkeypatch):
         super().install(monkeypatch)
-        monkeypatch.setattr(self.model, "log_likelihood_stderr", lambda render: 50.0)
+        monkeypatch.setattr(self.model, "log_likelihood_stderr",
+                            lambda render: math.hypot(50.0, SPIKE * self.spiked(render.unit, render.seed)))
 
 
 def _model(monkeypatch, settings):
@@ -68,9 +71,36 @@ def test_the_race_on_a_fresh_seed_drops_the_lucky_render_and_keeps_the_basin(mon
     assert np.linalg.norm(x - BASIN) == pytest.approx(nearest)
     assert status["global"]["method"] == "screen" and status["global"]["points"] == 256
     raced = [c for c in stand_in.calls if c[2] == settings.seed + optimise.SCREEN_RACE_SEED_OFFSET]
-    assert len(raced) == status["global"]["raced"] == 25  # the best 24 and the start
+    # the start and those of the best 24 that could be the best (every spiked one among them)
+    assert len(raced) == status["global"]["raced"] <= 25
+    best = sorted(search[1:], key=lambda c: -stand_in.value(c[0], c[2]))[:24]
+    assert all(any(np.array_equal(c[0], r[0]) for r in raced) for c in best if stand_in.spiked(c[0], c[2]))
     np.testing.assert_allclose(raced[0][0], start)
     assert all(c[1] == optimise.SCREEN_RACE_PHOTONS_FACTOR * settings.photons and not c[3] for c in raced)
+
+
+def test_the_race_skips_the_screened_points_that_cannot_be_the_best(monkeypatch):
+    # with no lucky renders the screen ranks well, and a point whose score is more than
+    # SCREEN_PRUNE_STDERRS jackknife errors (50 each) below the best's is not raced; the start is
+    settings = FitSettings(seed=3)
+    model = ForwardModel(load_measurement(SAMPLES / "wax_mix.dng"), family("vmf+hg"))
+    stand_in = StandIn(model, spike_seed=-1)
+    stand_in.install(monkeypatch)
+    status = {}
+    start = np.array([0.5, 0.5, 0.99])
+    x = screen_and_race(model, start, settings, status)
+    search = [c for c in stand_in.calls if c[2] == settings.seed]
+    raced = [c for c in stand_in.calls if c[2] != settings.seed]
+    best = max(stand_in.value(c[0], c[2]) for c in search)
+    margin = optimise.SCREEN_PRUNE_STDERRS * (50.0 + 50.0)
+    assert 2 <= len(raced) < 25 and status["global"]["raced"] == len(raced)
+    np.testing.assert_allclose(raced[0][0], start)
+    assert all(stand_in.value(c[0], settings.seed) >= best - margin for c in raced[1:])
+    top = sorted(search[1:], key=lambda c: -stand_in.value(c[0], c[2]))[:24]
+    left_out = [c for c in top if not any(np.array_equal(c[0], r[0]) for r in raced)]
+    assert left_out and all(stand_in.value(c[0], settings.seed) < best - margin for c in left_out)
+    assert status["global"]["eliminated"] >= len(left_out)
+    assert np.linalg.norm(x - BASIN) == pytest.approx(min(np.linalg.norm(c[0] - BASIN) for c in search))
 
 
 @pytest.mark.parametrize("kappa, method", [(2.0, "appearance_screen"), (6.0, "screen")])
