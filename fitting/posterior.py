@@ -38,13 +38,19 @@ family's log-likelihood around the optimum):
    differences (``CURVATURE_STEP``; ``2 d + d (d - 1) / 2`` renders). The
    sampler's coordinates are the unit box's or the *appearance coordinates*
    (C-bar in place of the forward lobe's coordinate,
-   ``Family.appearance_from_unit``), whichever the Hessian, carried over by
-   the map's Jacobian, is closer to axis-aligned in (``_misalignment``: the
+   ``Family.appearance_from_unit``) or, with the medium fitted, either of
+   them with the medium in similarity coordinates (sigma_s' and sigma_tr,
+   ``Family.similarity_from_unit``), whichever the Hessian, carried over by
+   the map's Jacobian, is closest to axis-aligned in (``_misalignment``: the
    summed log variance inflation of the axes, with the prior's precision over
    a unit range). A degenerate family's ridge of one appearance (Fig. 1a:
    w g = const for hg+iso) is a curve across the unit box's axes but the w
    axis of the appearance coordinates; a parameter the glow ignores (a faint
-   backward lobe's g_b) is an axis of the unit box. In those coordinates the
+   backward lobe's g_b) is an axis of the unit box; a lobe with its medium
+   has the similarity relation's ridges (sigma_s (1 - C-bar) and sigma_tr
+   fixed) across the unit box's g and sigma_s (a stand-in whose g is known to
+   +-0.05: a 95 % interval 0.104 wide in the unit box, 0.196 as it should be
+   in the similarity coordinates, ``tests/test_posterior_degeneracy.py``). In those coordinates the
    log-likelihood is rendered at ``8 d + 4`` Latin-hypercube points of the
    box optimum +- scale; the scale per axis is set from the Hessian's
    inverse (the marginal's width, not the conditional's: along correlated
@@ -89,8 +95,9 @@ family's log-likelihood around the optimum):
    median, whose log-likelihood is reported beside the surrogate's.
 
 The prior is uniform in the sampler's coordinates: in the unit box, uniform
-in g and w and log-uniform in kappa; in the appearance coordinates, uniform
-in C-bar and the others. Samples that step 4 moves off the family (C-bar < 0,
+in g and w and log-uniform in kappa, sigma_s and sigma_a; in the appearance
+coordinates, uniform in C-bar and the others; in the similarity coordinates,
+log-uniform in sigma_s' and sigma_tr. Samples that step 4 moves off the family (C-bar < 0,
 a forward lobe past its bound: outside the prior's support) are dropped.
 Degenerate families (Fig. 1a) show as wide or multi-modal posteriors because
 the surrogate is fitted to the rendered surface, not to a Gaussian, over a
@@ -296,6 +303,7 @@ class _Coordinates:
     hi: np.ndarray
     to_unit: Callable[[np.ndarray], np.ndarray]
     from_unit: Callable[[np.ndarray], np.ndarray]
+    kind: str = "unit box"
 
 
 def _unit_coordinates(family: Family) -> _Coordinates:
@@ -318,7 +326,24 @@ def _appearance_coordinates(family: Family) -> _Coordinates:
     lo, hi = np.full(dim, 1e-6), np.full(dim, 1 - 1e-6)
     lo[0], hi[0] = 0.0, family.forward_mean_cosine_range()[1]
     return _Coordinates(["mean_cosine"] + family.names[1:], lo, hi, family.unit_from_appearance,
-                        family.appearance_from_unit)
+                        family.appearance_from_unit, "appearance coordinates")
+
+
+def _similarity_coordinates(family: Family, appearance: bool = False) -> _Coordinates:
+    """A fitted medium's similarity coordinates (``Family.similarity_from_unit``: the unit coordinates
+    of sigma_s' and sigma_tr in place of sigma_s's and sigma_a's), the phase function's in the unit
+    box or, with ``appearance``, in the appearance coordinates; C-bar >= 0 (the unit box's prior)."""
+    names = (["mean_cosine"] + family.names[1:] if appearance else list(family.names))
+    names[-2:] = ["reduced_sigma_s_unit", "sigma_tr_unit"]
+    base = _appearance_coordinates(family) if appearance else _unit_coordinates(family)
+
+    def to_unit(z):
+        z = np.array(z, dtype=float)
+        return family.unit_from_similarity(base.to_unit(np.atleast_2d(z))).reshape(z.shape)
+
+    return _Coordinates(names, base.lo, base.hi, to_unit,
+                        lambda u: base.from_unit(family.similarity_from_unit(np.asarray(u, dtype=float))),
+                        "appearance and similarity coordinates" if appearance else "similarity coordinates")
 
 
 #: Step of the finite differences of the log-likelihood's curvature at the optimum (unit box).
@@ -390,29 +415,37 @@ def _misalignment(hessian) -> float:
 def _sampling_coordinates(family: Family, x0, hessian_unit) -> tuple[_Coordinates, np.ndarray]:
     """The sampler's coordinates (step 1) and the curvature in them.
 
-    The unit box, or the appearance coordinates (C-bar in place of the forward lobe's coordinate)
-    where the curvature, carried over by the coordinate map's Jacobian (H_z = J^T H_u J), is closer
-    to axis-aligned (``_misalignment``, by more than ``MISALIGNMENT_TIE``); the unit box when the map
-    has no derivative at ``x0`` and for a one-parameter family (a tie).
+    The unit box, the appearance coordinates (C-bar in place of the forward lobe's coordinate) or,
+    with the medium fitted, either of those with the medium in similarity coordinates
+    (``_similarity_coordinates``), whichever the curvature, carried over by the coordinate map's
+    Jacobian (H_z = J^T H_u J), is closest to axis-aligned in (``_misalignment``, by more than
+    ``MISALIGNMENT_TIE``); a map with no derivative at ``x0`` is not a candidate, and a
+    one-parameter family keeps the unit box (a tie).
     """
     unit = _unit_coordinates(family)
-    appearance = _appearance_coordinates(family)
-    z0 = appearance.from_unit(np.asarray(x0, dtype=float))
+    candidates = [_appearance_coordinates(family)]
+    if family.fit_medium:
+        candidates += [_similarity_coordinates(family), _similarity_coordinates(family, appearance=True)]
+    best, best_hessian, best_misalignment = unit, hessian_unit, _misalignment(hessian_unit)
+    x0 = np.asarray(x0, dtype=float)
     h = 1e-6
-    dim = len(z0)
-    jacobian = np.empty((dim, dim))
-    for k in range(dim):
-        dz = np.zeros(dim)
-        dz[k] = h
-        jacobian[:, k] = (appearance.to_unit(z0 + dz) - appearance.to_unit(z0 - dz)) / (2 * h)
-    if not np.all(np.isfinite(jacobian)):
-        return unit, hessian_unit
-    hessian_z = jacobian.T @ hessian_unit @ jacobian
-    # a tie (one axis: both are aligned, and log(h / h) is 0 up to rounding) keeps the unit box:
-    # the choice must not follow the last bit of the curvature
-    if _misalignment(hessian_z) < _misalignment(hessian_unit) - MISALIGNMENT_TIE:
-        return appearance, hessian_z
-    return unit, hessian_unit
+    dim = len(x0)
+    for coords in candidates:
+        z0 = coords.from_unit(x0)
+        jacobian = np.empty((dim, dim))
+        for k in range(dim):
+            dz = np.zeros(dim)
+            dz[k] = h
+            jacobian[:, k] = (coords.to_unit(z0 + dz) - coords.to_unit(z0 - dz)) / (2 * h)
+        if not np.all(np.isfinite(jacobian)):
+            continue
+        hessian_z = jacobian.T @ hessian_unit @ jacobian
+        misalignment = _misalignment(hessian_z)
+        # a tie (one axis: both are aligned, and log(h / h) is 0 up to rounding) keeps the earlier:
+        # the choice must not follow the last bit of the curvature
+        if misalignment < best_misalignment - MISALIGNMENT_TIE:
+            best, best_hessian, best_misalignment = coords, hessian_z, misalignment
+    return best, best_hessian
 
 
 def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
@@ -444,9 +477,9 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
     design_u, design_y = [x0] + probes_x, [f_fit] + probes_y
     coords, hessian = _sampling_coordinates(family, x0, hessian_unit)
     to_unit, z_lo, z_hi = coords.to_unit, coords.lo, coords.hi
-    if coords.names[0] != family.names[0]:
-        notes.append("sampled in the appearance coordinates (C-bar in place of "
-                     f"{family.names[0]}): the local curvature is closer to axis-aligned there")
+    if coords.kind != "unit box":
+        notes.append(f"sampled in the {coords.kind} ({', '.join(coords.names)}): the local curvature is closer "
+                     "to axis-aligned there")
 
     def log_l_z(z, seed=settings.seed) -> float:
         unit = to_unit(z)

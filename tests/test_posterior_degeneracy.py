@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -117,3 +118,36 @@ def test_a_one_parameter_family_is_sampled_in_its_own_coordinate_whatever_the_ro
     for h in curvatures:
         coords, _ = _sampling_coordinates(hg, np.array([0.5]), np.array([[h]]))
         assert coords.names == hg.names
+
+
+def test_a_lobe_with_its_medium_is_sampled_along_the_similarity_relation(monkeypatch):
+    # A stand-in for the renders of hg with its medium whose likelihood is a product of Gaussians in
+    # g, log sigma_s' (= sigma_s (1 - g)) and log sigma_tr (= sqrt(3 sigma_a (sigma_a + sigma_s'))):
+    # the similarity relation's ridges, which in the unit box (g, sigma_s, sigma_a) curve across the
+    # axes. The curvature is axis-aligned in the similarity coordinates, so the posterior samples
+    # there, and its marginals are the stand-in's: g 0.5 +- 0.05 (95 %: 0.5 +- 0.098), and sigma_s =
+    # sigma_s' / (1 - g) inherits g's spread (log sd 0.05 / 0.5 = 0.1: 95 % 0.99 x exp(+-0.196)).
+    fam = family("hg", fit_medium=True)
+    reduced0, tr0 = 0.99 * 0.5, math.sqrt(3 * 0.01 * (0.01 + 0.99 * 0.5))
+
+    def score(self, values, photons, seed, weighted=True):
+        g, sigma_s, sigma_a = values
+        reduced = sigma_s * (1 - g)
+        tr = math.sqrt(3 * sigma_a * (sigma_a + reduced))
+        log_l = (-0.5 * ((g - 0.5) / 0.05) ** 2 - 0.5 * (math.log(reduced / reduced0) / 0.002) ** 2
+                 - 0.5 * (math.log(tr / tr0) / 0.002) ** 2)
+        self.renders += 1
+        return LikelihoodResult(log_likelihood=float(log_l), scale=1.0, chi2=float(-2 * log_l), n_pixels=1000,
+                                nuisance=(0.0,)), None
+
+    monkeypatch.setattr(optimise.ForwardModel, "score", score)
+    measurement = load_measurement(SAMPLES / "soap_hg.png")
+    fit = _result(fam, fam.to_unit([0.5, 0.99, 0.01]), True, {}, 0, 0.0)
+    post = sample_posterior(measurement, fam, fit, FitSettings(photons=1_000), max_steps=6_000)
+    assert any(note.startswith("sampled in the similarity coordinates") for note in post.notes), post.notes
+    lo, hi = post.interval95["g"]
+    assert lo == pytest.approx(0.402, abs=0.03) and hi == pytest.approx(0.598, abs=0.03), post.interval95
+    lo, hi = post.interval95["sigma_s_per_mm"]
+    assert lo == pytest.approx(0.99 * math.exp(-0.196), rel=0.04) and hi == pytest.approx(0.99 * math.exp(0.196), rel=0.04)
+    reduced = np.array(post.samples["sigma_s_per_mm"]) * (1 - np.array(post.samples["g"]))
+    assert np.std(np.log(reduced / reduced0)) < 0.004  # the ridge is followed, not crossed
