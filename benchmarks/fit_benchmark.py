@@ -22,6 +22,9 @@ noise is small next to what is measured. Written to
    of the log signal) fitted with their own family at the default budget, on
    ``--repeats`` seeds: seconds, errors, and the band polish's photons
    (``fitting.optimise.BAND_POLISH_STDERR``).
+5. **Fitted with the medium** (``FITTED_MEDIUM``): the bundled RAW soap samples with sigma_s and sigma_a
+   fitted too (``--fit-medium``), own family, default budget, on ``--repeats`` seeds: seconds,
+   renders, errors and the fitted medium.
 
 The machine is shared: the 1-minute load average is recorded with each
 run; medians and ratios measured in one run are what to quote.
@@ -228,6 +231,33 @@ def posterised(repeats: int) -> list[dict]:
     return rows
 
 
+#: The bundled RAW samples fitted with their medium (``--fit-medium``: sigma_s and sigma_a too), own family,
+#: default budget: a lobe's similarity screen and a two-lobe mixture's screen about C-bar (README).
+FITTED_MEDIUM = [("soap_hg", "hg"), ("soap_vmf", "vmf"), ("soap_mix", "hg+hg")]
+
+
+def fitted_medium(repeats: int) -> list[dict]:
+    rows = []
+    for name, fam in FITTED_MEDIUM:
+        truth = json.loads((ROOT / "samples" / f"{name}.truth.json").read_text())
+        m = load_measurement(ROOT / "samples" / f"{name}.dng")
+        for r in range(repeats):
+            started = time.perf_counter()
+            fit = fit_family(m, family(fam, fit_medium=True), FitSettings(seed=1 + r))
+            seconds = time.perf_counter() - started
+            dc, dd = _errors(fit.phase, truth["phase"])
+            rows.append({"sample": f"{name}.dng", "truth": truth["phase"], "family": fam, "repeat": r,
+                         "seconds": seconds, "renders": fit.nfev, "phase": fit.phase, "error_mean_cosine": dc,
+                         "error_D_C": dd, "sigma_s_per_mm": fit.parameters["sigma_s_per_mm"],
+                         "sigma_a_per_mm": fit.parameters["sigma_a_per_mm"],
+                         "truth_sigma_s_per_mm": truth["sigma_s_per_mm"], "truth_sigma_a_per_mm": truth["sigma_a_per_mm"],
+                         "log_likelihood": fit.log_likelihood, "load": _load()})
+            print(f"{name} {fam} with its medium r{r}: {fit.phase} sigma_s {rows[-1]['sigma_s_per_mm']:.3f} "
+                  f"sigma_a {rows[-1]['sigma_a_per_mm']:.4f} dC {dc:.4f} dD {dd:.4f} {seconds:.1f} s",
+                  file=sys.stderr, flush=True)
+    return rows
+
+
 def _median(rows, key):
     return float(np.median([r[key] for r in rows])) if rows else float("nan")
 
@@ -316,6 +346,18 @@ def write(results: dict) -> None:
             photons = f"{r['polish_photons']:,}" if r.get("polish_photons") else "none"
             lines.append(f"| `{r['sample']}` | `{r['truth']}` | {r['family']} | {r['repeat'] + 1} | {r['seconds']:.0f} | "
                          f"{r['error_mean_cosine']:.4f} | {r['error_D_C']:.4f} | {photons} | {r['load']:.1f} |")
+    med = results.get("fitted_medium") or []
+    if med:
+        lines += ["", "## Fitted with the medium (`--fit-medium`), own family, default budget", "",
+                  "The bundled RAW samples, sigma_s and sigma_a fitted with the phase function (a lobe searched in "
+                  "the similarity coordinates sigma_s' and sigma_tr; a two-lobe mixture about its nested lobe's "
+                  "C-bar and medium). The truths' media: sigma_s 0.99, sigma_a 0.01 per mm.", "",
+                  "| sample | truth | family | seed | seconds | renders | abs err C-bar | abs err D_C | sigma_s | "
+                  "sigma_a | load |", "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+        for r in med:
+            lines.append(f"| `{r['sample']}` | `{r['truth']}` | {r['family']} | {r['repeat'] + 1} | {r['seconds']:.0f} | "
+                         f"{r['renders']} | {r['error_mean_cosine']:.4f} | {r['error_D_C']:.4f} | "
+                         f"{r['sigma_s_per_mm']:.3f} | {r['sigma_a_per_mm']:.4f} | {r['load']:.1f} |")
     (RESULTS / "fit.md").write_text("\n".join(lines) + "\n")
     import matplotlib
 
@@ -348,13 +390,13 @@ def main(argv=None) -> int:
     parser.add_argument("--quick", action="store_true", help="two budgets, no all-families run")
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--coverage", type=int, default=0, help="posterior coverage cases (0: none)")
-    parser.add_argument("--only", choices=["time", "families", "coverage", "posterised"], action="append",
+    parser.add_argument("--only", choices=["time", "families", "coverage", "posterised", "medium"], action="append",
                         help="run only these sections (repeatable); the others are kept from fit.json")
     args = parser.parse_args(argv)
     budgets = BUDGETS[:2] if args.quick else BUDGETS
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
                             text=True).stdout.strip()
-    sections = set(args.only or ["time", "families", "coverage", "posterised"])
+    sections = set(args.only or ["time", "families", "coverage", "posterised", "medium"])
     # the sections not (yet) rerun are the previous run's, and fit.md says so
     previous = json.loads((RESULTS / "fit.json").read_text()) if (RESULTS / "fit.json").exists() else {}
     results = {"date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
@@ -364,6 +406,7 @@ def main(argv=None) -> int:
     results["all_families"] = previous.get("all_families")
     results["coverage"] = previous.get("coverage", [])
     results["posterised"] = previous.get("posterised", [])
+    results["fitted_medium"] = previous.get("fitted_medium", [])
     done = []
     # the commit each section was measured at (fit.json before per-section commits: the last run's
     # sections_rerun at its commit, the others at its other_sections_from)
@@ -397,6 +440,9 @@ def main(argv=None) -> int:
         if "posterised" in sections:
             results["posterised"] = posterised(args.repeats)
             checkpoint("posterised")
+        if "medium" in sections:
+            results["fitted_medium"] = fitted_medium(args.repeats)
+            checkpoint("medium")
     print(f"wrote {RESULTS / 'fit.md'}")
     return 0
 

@@ -401,6 +401,16 @@ SCREEN_PRUNE_STDERRS = 4.0
 #: CRS2's was -0.085 / +0.469 / +0.007 / -0.158 / +1.047 (seeds 1-5), a 64-point screen of the unit box's
 #: -0.062 to -0.112 for 6 of 8; 32 points about C-bar left seeds 1-3 -0.146 / -0.085 / -0.149 off, 4 raced
 #: seeds 2 / 3 / 5 -0.077 / -0.119 / -0.081, and a race at 4x the photons seeds 2 / 3 +0.071 / -0.119 (of 6).
+#: With the medium fitted, the screen about C-bar also holds the medium within +-``SIMILARITY_SCREEN_HALF_WIDTH``
+#: of the start's in the unit coordinates of its similarity coordinates (``Family.similarity_from_unit``:
+#: 0.03 is a factor 1.5 in sigma_s' and 1.48 in sigma_tr): the nested lobe's fit tells the diffuse glow,
+#: which the similarity relation ties to sigma_s' and sigma_tr (soap_mix's hg lobe with its medium: sigma_s'
+#: 1 % and sigma_tr 10 % off the truth's). Over the whole box 128 points in five dimensions left the
+#: medium unsampled (a point within +-0.03 of it in both: 0.4 %): soap_mix's hg+hg with its medium, seed 1,
+#: verified at -43,600 (1.92M photons); with the window -31,700 to -32,500 and seed 2 -28,300 (480k; the
+#: truth -26,900). Their C-bar is 0.06-0.15 off (0.07 and 0.33 at a width of 0): the search stops on the
+#: five-dimensional ridge (``benchmarks/results/fit_history.md``, session 32).
+SIMILARITY_SCREEN_HALF_WIDTH = 0.03
 APPEARANCE_SCREEN_POINTS_BASE = 8
 APPEARANCE_SCREEN_MAX_POINTS = 128
 APPEARANCE_SCREEN_HALF_WIDTH = 0.08
@@ -706,7 +716,8 @@ def screen_and_race(model: ForwardModel, first, settings: FitSettings, status: d
     as weights. The sample spans the unit box (``SCREEN_POINTS_BASE`` x 2^d points, at most
     ``SCREEN_MAX_POINTS``; the best ``SCREEN_RACE_FRACTION`` are raced) or, with ``about_mean_cosine``,
     the appearance coordinates with C-bar within ``APPEARANCE_SCREEN_HALF_WIDTH`` of the start's
-    (:func:`appearance_screen_size`; points with no phase function of the family are skipped), or
+    (:func:`appearance_screen_size`; points with no phase function of the family are skipped; a
+    fitted medium within ``SIMILARITY_SCREEN_HALF_WIDTH`` of the start's similarity coordinates), or
     the similarity coordinates (``similarity``, ``Family.unit_from_similarity``: a lobe with its
     medium; points whose medium leaves its range are skipped). Of those best, the points that
     cannot be the best (``SCREEN_PRUNE_STDERRS``: racing's elimination) are dropped. The
@@ -734,6 +745,11 @@ def screen_and_race(model: ForwardModel, first, settings: FitSettings, status: d
         centre = float(family.appearance_from_unit(start)[0])
         z[:, 0] = centre + APPEARANCE_SCREEN_HALF_WIDTH * (2.0 * z[:, 0] - 1.0)
         sample = family.unit_from_appearance(z)  # NaN rows: no phase function of the family there
+        if family.fit_medium:  # and the medium about the start's, in similarity coordinates
+            k = dim - 2
+            about = family.similarity_from_unit(start)[k:]
+            sample[:, k:] = about + SIMILARITY_SCREEN_HALF_WIDTH * (2.0 * z[:, k:] - 1.0)
+            sample = family.unit_from_similarity(sample)  # NaN rows: the medium leaves its range
     else:
         n_points = int(min(SCREEN_MAX_POINTS, SCREEN_POINTS_BASE * 2**dim))
         keep = max(1, int(round(SCREEN_RACE_FRACTION * n_points)))

@@ -130,6 +130,36 @@ def test_a_two_component_family_screens_the_unit_box_when_its_lobe_is_sharp_and_
         assert min(offsets) < -0.5 * half < 0.5 * half < max(offsets)  # and the window is spanned
 
 
+def test_a_two_component_family_with_its_medium_screens_about_its_lobes_medium_in_similarity_coordinates(
+        monkeypatch):
+    # the nested lobe's fit tells the diffuse glow, hence sigma_s' and sigma_tr (the similarity
+    # relation): the screen about C-bar holds them within SIMILARITY_SCREEN_HALF_WIDTH of the start's
+    # (over the whole box, 128 points in five dimensions left soap_mix's medium unsampled)
+    class Bowl(AnalyticRenders):
+        def value(self, unit, seed):
+            return -1e4 * float(np.sum((np.asarray(unit) - 0.5) ** 2))
+
+    fam = family("hg+hg", fit_medium=True)
+    model = ForwardModel(load_measurement(SAMPLES / "soap_hg.dng"), fam)
+    bowl = Bowl(model)
+    bowl.install(monkeypatch)
+    monkeypatch.setattr(model, "log_likelihood_stderr", lambda render: 50.0)
+    start = fam.to_unit(fam.values_at_nested([0.3, 0.9, 0.008]))
+    status = {}
+    screen_and_race(model, start, FitSettings(seed=4), status, about_mean_cosine=True)
+    assert status["global"]["method"] == "appearance_screen"
+    screened = np.array([c[0] for c in bowl.calls if c[2] == 4][1:])  # after the start
+    assert len(screened) >= 0.5 * status["global"]["points"]
+    offsets = fam.similarity_from_unit(screened)[:, 3:] - fam.similarity_from_unit(start)[3:]
+    half = optimise.SIMILARITY_SCREEN_HALF_WIDTH
+    assert np.all(np.abs(offsets) <= half + 1e-9)
+    assert np.all(offsets.min(axis=0) < -0.5 * half) and np.all(offsets.max(axis=0) > 0.5 * half)
+    c_bar = fam.appearance_from_unit(screened)[:, 0]
+    assert np.all(np.abs(c_bar - 0.3) <= optimise.APPEARANCE_SCREEN_HALF_WIDTH + 1e-9)
+    sigma_s = fam.from_unit(screened[0])[3]
+    assert 0.5 < sigma_s < 1.6  # sigma_s' / (1 - C-bar) about 0.9 x 0.7 / (1 - C-bar)
+
+
 class NoisyMeanCosineRidge(MeanCosineRidge):
     """soap_mix's ridge of constant C-bar (``MeanCosineRidge``) on renders too noisy to rank points
     along it on the search seed (uniform noise of +-``NOISE``); the race's seed is quiet (its
