@@ -215,20 +215,7 @@ POSTERISED = [("soap_hg", "hg"), ("soap_vmf", "vmf")]
 
 
 def posterised(repeats: int) -> list[dict]:
-    rows = []
-    for name, fam in POSTERISED:
-        spec = json.loads((ROOT / "samples" / f"{name}.truth.json").read_text())["phase"]
-        m = load_measurement(ROOT / "samples" / f"{name}.png")
-        for r in range(repeats):
-            started = time.perf_counter()
-            fit = fit_family(m, family(fam), FitSettings(seed=1 + r))
-            seconds = time.perf_counter() - started
-            dc, dd = _errors(fit.phase, spec)
-            rows.append({"sample": f"{name}.png", "truth": spec, "family": fam, "repeat": r, "seconds": seconds,
-                         "phase": fit.phase, "error_mean_cosine": dc, "error_D_C": dd, "load": _load(),
-                         "polish_photons": fit.status.get("polish", {}).get("photons")})
-            print(f"{name}.png r{r}: {fit.phase} dC {dc:.4f} dD {dd:.4f} {seconds:.1f} s", file=sys.stderr)
-    return rows
+    return _sample_fits(POSTERISED, "png", repeats)
 
 
 #: The bundled RAW samples fitted with their medium (``--fit-medium``: sigma_s and sigma_a too), own family,
@@ -237,23 +224,29 @@ FITTED_MEDIUM = [("soap_hg", "hg"), ("soap_vmf", "vmf"), ("soap_mix", "hg+hg")]
 
 
 def fitted_medium(repeats: int) -> list[dict]:
+    return _sample_fits(FITTED_MEDIUM, "dng", repeats, fit_medium=True)
+
+
+def _sample_fits(cases, ext: str, repeats: int, fit_medium: bool = False) -> list[dict]:
+    """The bundled samples ``samples/{name}.{ext}`` fitted with their own family at the default budget."""
     rows = []
-    for name, fam in FITTED_MEDIUM:
+    for name, fam in cases:
         truth = json.loads((ROOT / "samples" / f"{name}.truth.json").read_text())
-        m = load_measurement(ROOT / "samples" / f"{name}.dng")
+        m = load_measurement(ROOT / "samples" / f"{name}.{ext}")
         for r in range(repeats):
             started = time.perf_counter()
-            fit = fit_family(m, family(fam, fit_medium=True), FitSettings(seed=1 + r))
+            fit = fit_family(m, family(fam, fit_medium=fit_medium), FitSettings(seed=1 + r))
             seconds = time.perf_counter() - started
             dc, dd = _errors(fit.phase, truth["phase"])
-            rows.append({"sample": f"{name}.dng", "truth": truth["phase"], "family": fam, "repeat": r,
-                         "seconds": seconds, "renders": fit.nfev, "phase": fit.phase, "error_mean_cosine": dc,
-                         "error_D_C": dd, "sigma_s_per_mm": fit.parameters["sigma_s_per_mm"],
-                         "sigma_a_per_mm": fit.parameters["sigma_a_per_mm"],
-                         "truth_sigma_s_per_mm": truth["sigma_s_per_mm"], "truth_sigma_a_per_mm": truth["sigma_a_per_mm"],
-                         "log_likelihood": fit.log_likelihood, "load": _load()})
-            print(f"{name} {fam} with its medium r{r}: {fit.phase} sigma_s {rows[-1]['sigma_s_per_mm']:.3f} "
-                  f"sigma_a {rows[-1]['sigma_a_per_mm']:.4f} dC {dc:.4f} dD {dd:.4f} {seconds:.1f} s",
+            row = {"sample": f"{name}.{ext}", "truth": truth["phase"], "family": fam, "repeat": r, "seconds": seconds,
+                   "renders": fit.nfev, "phase": fit.phase, "error_mean_cosine": dc, "error_D_C": dd, "load": _load(),
+                   "polish_photons": fit.status.get("polish", {}).get("photons"), "log_likelihood": fit.log_likelihood}
+            medium = ""
+            if fit_medium:
+                row.update({k: fit.parameters[k] for k in ("sigma_s_per_mm", "sigma_a_per_mm")})
+                medium = f" sigma_s {row['sigma_s_per_mm']:.3f} sigma_a {row['sigma_a_per_mm']:.4f}"
+            rows.append(row)
+            print(f"{row['sample']} {fam} r{r}: {fit.phase}{medium} dC {dc:.4f} dD {dd:.4f} {seconds:.1f} s",
                   file=sys.stderr, flush=True)
     return rows
 
