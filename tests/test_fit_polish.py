@@ -140,6 +140,35 @@ def test_a_lobe_fitted_with_its_medium_meets_the_issues_accuracy_and_finds_the_m
 
 
 @pytest.mark.slow
+@pytest.mark.skipif(not FULL, reason="a lobe with its medium and its posterior take ~6 minutes: SLABFIT_SLOW=full")
+def test_the_posterior_of_a_lobe_with_its_medium_covers_its_phase_and_its_medium():
+    # soap_vmf (vmf:2: C-bar 0.537, D_C 1.364; sigma_s 0.99, sigma_a 0.01 per mm) with `--fit-medium`:
+    # the fit's C-bar is 0.042 off (its search stops short of the truth, which scores 300-700 higher),
+    # and the posterior, sampled in the appearance and similarity coordinates (C-bar, sigma_s',
+    # sigma_tr), must say so. Measured, session 32 (293 s, 210 renders): C-bar 95 % [0.467, 0.552],
+    # D_C [1.322, 1.375], sigma_s [0.82, 1.09], sigma_a [0.0079, 0.0115]
+    import json
+
+    from fitting.posterior import sample_posterior
+    from renderer.phase import parse_phase
+
+    truth = json.loads((SAMPLES / "soap_vmf.truth.json").read_text())
+    phase = parse_phase(truth["phase"])
+    measurement = load_measurement(SAMPLES / "soap_vmf.dng")
+    fam = family("vmf", fit_medium=True)
+    fit = fit_family(measurement, fam, FitSettings(seed=1))
+    post = sample_posterior(measurement, fam, fit, FitSettings(seed=1))
+    assert post.converged
+    assert any("similarity coordinates" in note for note in post.notes), post.notes
+    expected = {"mean_cosine": phase.mean_cosine, "D_C": phase.D_C, "sigma_s_per_mm": truth["sigma_s_per_mm"],
+                "sigma_a_per_mm": truth["sigma_a_per_mm"]}
+    for name, value in expected.items():
+        lo, hi = post.interval95[name]
+        assert lo <= value <= hi, (name, value, post.interval95[name])
+    assert post.interval95["mean_cosine"][1] - post.interval95["mean_cosine"][0] < 0.15  # not the prior's width
+
+
+@pytest.mark.slow
 @pytest.mark.skipif(not FULL, reason="a three-parameter posterior takes ~3 minutes: SLABFIT_SLOW=full")
 def test_the_posterior_of_the_two_lobe_soap_sample_covers_its_truth():
     # soap_mix (0.8*hg:0.6+0.2*hg:-0.6, C-bar 0.36, D_C 1.531; 64M photons, render noise 0.7 % per lit
