@@ -251,6 +251,14 @@ def _sample_fits(cases, ext: str, repeats: int, fit_medium: bool = False) -> lis
     return rows
 
 
+#: The leading columns of a table of :func:`_sample_fits` rows, and a row's cells in them.
+_SAMPLE_FIT_HEADER = "| sample | truth | family | seed | seconds | "
+
+
+def _sample_fit_cells(row) -> str:
+    return f"| `{row['sample']}` | `{row['truth']}` | {row['family']} | {row['repeat'] + 1} | {row['seconds']:.0f} | "
+
+
 def _median(rows, key):
     return float(np.median([r[key] for r in rows])) if rows else float("nan")
 
@@ -333,24 +341,23 @@ def write(results: dict) -> None:
                   "The band likelihood's render smoothed by one cell, the fit polished by wide parabolas at the "
                   "photons its band log-likelihood's error asks for (README, *Posterised fits*). One polish "
                   "realisation scatters by ~0.01 in C-bar; the posterior averages five.", "",
-                  "| sample | truth | family | seed | seconds | abs err C-bar | abs err D_C | polish photons | load |",
+                  _SAMPLE_FIT_HEADER + "abs err C-bar | abs err D_C | polish photons | load |",
                   "|---|---|---|---:|---:|---:|---:|---:|---:|"]
         for r in post:
             photons = f"{r['polish_photons']:,}" if r.get("polish_photons") else "none"
-            lines.append(f"| `{r['sample']}` | `{r['truth']}` | {r['family']} | {r['repeat'] + 1} | {r['seconds']:.0f} | "
-                         f"{r['error_mean_cosine']:.4f} | {r['error_D_C']:.4f} | {photons} | {r['load']:.1f} |")
+            lines.append(_sample_fit_cells(r) + f"{r['error_mean_cosine']:.4f} | {r['error_D_C']:.4f} | {photons} | "
+                         f"{r['load']:.1f} |")
     med = results.get("fitted_medium") or []
     if med:
         lines += ["", "## Fitted with the medium (`--fit-medium`), own family, default budget", "",
                   "The bundled RAW samples, sigma_s and sigma_a fitted with the phase function (a lobe searched in "
                   "the similarity coordinates sigma_s' and sigma_tr; a two-lobe mixture about its nested lobe's "
                   "C-bar and medium). The truths' media: sigma_s 0.99, sigma_a 0.01 per mm.", "",
-                  "| sample | truth | family | seed | seconds | renders | abs err C-bar | abs err D_C | sigma_s | "
-                  "sigma_a | load |", "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+                  _SAMPLE_FIT_HEADER + "renders | abs err C-bar | abs err D_C | sigma_s | sigma_a | load |",
+                  "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
         for r in med:
-            lines.append(f"| `{r['sample']}` | `{r['truth']}` | {r['family']} | {r['repeat'] + 1} | {r['seconds']:.0f} | "
-                         f"{r['renders']} | {r['error_mean_cosine']:.4f} | {r['error_D_C']:.4f} | "
-                         f"{r['sigma_s_per_mm']:.3f} | {r['sigma_a_per_mm']:.4f} | {r['load']:.1f} |")
+            lines.append(_sample_fit_cells(r) + f"{r['renders']} | {r['error_mean_cosine']:.4f} | "
+                         f"{r['error_D_C']:.4f} | {r['sigma_s_per_mm']:.3f} | {r['sigma_a_per_mm']:.4f} | {r['load']:.1f} |")
     (RESULTS / "fit.md").write_text("\n".join(lines) + "\n")
     import matplotlib
 
