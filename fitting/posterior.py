@@ -556,6 +556,10 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
         start = x0 + 0.01 * scale * rng.normal(size=(walkers, dim))
         start = np.clip(start, box_lo + 1e-9, box_hi - 1e-9)
         sampler = emcee.EnsembleSampler(walkers, dim, log_prob, vectorize=True)
+        # emcee's moves draw from a copy of numpy's global state unless given one: seeded from ``seed``,
+        # a posterior is the same in every process (before, two runs of one fit's posterior gave C-bar
+        # 95 % upper ends 0.707 and 0.530: soap_hg with its medium, session 32)
+        sampler.random_state = np.random.RandomState(int(rng.integers(2**32))).get_state()
         state = start
         tau_old = None
         converged = False

@@ -151,3 +151,27 @@ def test_a_lobe_with_its_medium_is_sampled_along_the_similarity_relation(monkeyp
     assert lo == pytest.approx(0.99 * math.exp(-0.196), rel=0.04) and hi == pytest.approx(0.99 * math.exp(0.196), rel=0.04)
     reduced = np.array(post.samples["sigma_s_per_mm"]) * (1 - np.array(post.samples["g"]))
     assert np.std(np.log(reduced / reduced0)) < 0.004  # the ridge is followed, not crossed
+
+
+def test_a_posterior_is_the_same_whatever_numpys_global_random_state(monkeypatch):
+    # emcee draws its moves from a copy of numpy's global random state unless it is given one, and
+    # that state is seeded from the OS at import: the sampler is seeded from sample_posterior's seed
+    fam = family("hg")
+
+    def score(self, values, photons, seed, weighted=True):
+        log_l = -0.5 * ((values[0] - 0.5) / 0.01) ** 2
+        self.renders += 1
+        return LikelihoodResult(log_likelihood=float(log_l), scale=1.0, chi2=float(-2 * log_l), n_pixels=1000,
+                                nuisance=(0.0,)), None
+
+    monkeypatch.setattr(optimise.ForwardModel, "score", score)
+    measurement = load_measurement(SAMPLES / "soap_hg.png")
+    fit = _result(fam, fam.to_unit([0.5]), True, {}, 0, 0.0)
+    posteriors = []
+    for global_seed in (1, 2):
+        np.random.seed(global_seed)
+        posteriors.append(sample_posterior(measurement, fam, fit, FitSettings(photons=1_000), max_steps=2_000))
+    assert posteriors[0].interval95 == posteriors[1].interval95
+    assert posteriors[0].samples == posteriors[1].samples
+    other = sample_posterior(measurement, fam, fit, FitSettings(photons=1_000), max_steps=2_000, seed=7)
+    assert other.samples != posteriors[0].samples  # and the seed is the posterior's own
