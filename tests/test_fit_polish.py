@@ -145,7 +145,8 @@ def test_the_posterior_of_a_lobe_with_its_medium_covers_its_phase_and_its_medium
     # soap_vmf (vmf:2: C-bar 0.537, D_C 1.364; sigma_s 0.99, sigma_a 0.01 per mm) with `--fit-medium`:
     # the fit's C-bar is 0.042 off (its search stops short of the truth, which scores 300-700 higher),
     # and the posterior, sampled in the appearance and similarity coordinates (C-bar, sigma_s',
-    # sigma_tr), must say so. Measured, session 32 (293 s, 210 renders): C-bar 95 % [0.467, 0.552],
+    # sigma_tr), must say so. Measured, session 32 (293 s, 210 renders; before emcee was seeded from the
+    # posterior's seed, the intervals differ at the chain's sampling error): C-bar 95 % [0.467, 0.552],
     # D_C [1.322, 1.375], sigma_s [0.82, 1.09], sigma_a [0.0079, 0.0115]
     import json
 
