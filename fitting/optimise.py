@@ -744,18 +744,17 @@ def screen_and_race(model: ForwardModel, first, settings: FitSettings, status: d
         z = qmc.Sobol(dim, scramble=True, seed=seed).random(n_points)
         centre = float(family.appearance_from_unit(start)[0])
         z[:, 0] = centre + APPEARANCE_SCREEN_HALF_WIDTH * (2.0 * z[:, 0] - 1.0)
-        sample = family.unit_from_appearance(z)  # NaN rows: no phase function of the family there
         if family.fit_medium:  # and the medium about the start's, in similarity coordinates
             k = dim - 2
             about = family.similarity_from_unit(start)[k:]
-            sample[:, k:] = about + SIMILARITY_SCREEN_HALF_WIDTH * (2.0 * z[:, k:] - 1.0)
-            sample = family.unit_from_similarity(sample)  # NaN rows: the medium leaves its range
+            z[:, k:] = about + SIMILARITY_SCREEN_HALF_WIDTH * (2.0 * z[:, k:] - 1.0)
+        # NaN rows: no phase function of the family there, or the medium leaves its range
+        sample = family.unit_from_coordinates(z, appearance=True, similarity=family.fit_medium)
     else:
         n_points = int(min(SCREEN_MAX_POINTS, SCREEN_POINTS_BASE * 2**dim))
         keep = max(1, int(round(SCREEN_RACE_FRACTION * n_points)))
         sample = qmc.Sobol(dim, scramble=True, seed=seed).random(n_points)
-        if similarity:  # NaN rows: the medium leaves its range there
-            sample = family.unit_from_similarity(sample)
+        sample = family.unit_from_coordinates(sample, similarity=similarity)  # NaN rows: the medium leaves its range
     points = np.vstack([start, sample])
     scores, stderrs = np.full(len(points), -math.inf), np.zeros(len(points))
     for k, point in enumerate(points):
@@ -786,7 +785,7 @@ def screen_and_race(model: ForwardModel, first, settings: FitSettings, status: d
                         "method": ("appearance_screen" if about_mean_cosine
                                    else "similarity_screen" if similarity else "screen"),
                         "photons": photons, "points": int(n_points), "scored": int(np.isfinite(scores).sum()),
-                        "raced": len(raced), "eliminated": int(np.isfinite(scores[1:]).sum() - np.sum(plausible[1:])),
+                        "raced": len(raced), "eliminated": int(np.sum(np.isfinite(scores[1:]) & ~plausible[1:])),
                         "race_photons": int(race_photons),
                         "race_lower_bound": float(winner_value)}
     return points[winner].copy()
@@ -910,10 +909,7 @@ def _search(model: ForwardModel, opt, start, photons: int, seed: int, stage: str
         upper[0] = family.forward_mean_cosine_range()[1]
 
     def to_unit(point):
-        point = np.asarray(point, dtype=float)
-        if appearance:
-            point = family.unit_from_appearance(point)
-        return family.unit_from_similarity(point) if similarity else point
+        return family.unit_from_coordinates(point, appearance, similarity)
 
     def objective(point, grad):
         unit = to_unit(point)
@@ -934,8 +930,7 @@ def _search(model: ForwardModel, opt, start, photons: int, seed: int, stage: str
     opt.set_upper_bounds(upper)
     opt.set_min_objective(objective)
     start = np.clip(np.asarray(start, dtype=float), 1e-6, 1 - 1e-6)
-    first = family.similarity_from_unit(start) if similarity else start
-    first = np.clip(family.appearance_from_unit(first) if appearance else first, lower + 1e-6, upper - 1e-6)
+    first = np.clip(family.coordinates_from_unit(start, appearance, similarity), lower + 1e-6, upper - 1e-6)
     try:
         x = to_unit(opt.optimize(first))
         code = opt.last_optimize_result()

@@ -342,7 +342,7 @@ def _similarity_coordinates(family: Family, appearance: bool = False) -> _Coordi
         return family.unit_from_similarity(base.to_unit(np.atleast_2d(z))).reshape(z.shape)
 
     return _Coordinates(names, base.lo, base.hi, to_unit,
-                        lambda u: base.from_unit(family.similarity_from_unit(np.asarray(u, dtype=float))),
+                        lambda u: family.coordinates_from_unit(u, appearance, similarity=True),
                         "appearance and similarity coordinates" if appearance else "similarity coordinates")
 
 

@@ -158,3 +158,18 @@ def test_similarity_coordinates_have_no_point_where_the_medium_leaves_its_range(
     assert 3.0 * sigma_a * (sigma_a + 2.0) == pytest.approx(1.0)  # the root of the diffusion's sigma_tr
     # sigma_tr 1e-3 with sigma_s' 50 needs sigma_a = 6.7e-9 < 1e-4
     assert np.all(np.isnan(fam.unit_from_similarity(_similarity_point(0.5, 50.0, 1e-3))))
+
+
+@pytest.mark.parametrize("appearance, similarity", [(False, False), (True, False), (False, True), (True, True)])
+def test_the_searchs_coordinates_round_trip_in_either_order_of_their_maps(appearance, similarity, rng):
+    # the similarity map reads C-bar from the phase function's unit-box coordinates: applied in the
+    # right order, the two maps invert each other's composition
+    fam = family("vmf+hg", fit_medium=True)
+    unit = np.column_stack([rng.uniform(0.3, 0.7, 50), rng.uniform(0.1, 0.9, 50), rng.uniform(0.5, 0.95, 50),
+                            rng.uniform(0.3, 0.6, 50), rng.uniform(0.3, 0.6, 50)])
+    z = fam.coordinates_from_unit(unit, appearance, similarity)
+    if appearance:
+        np.testing.assert_allclose(z[:, 0], fam.appearance_from_unit(unit)[:, 0])
+    if similarity:
+        np.testing.assert_allclose(z[:, 3:], fam.similarity_from_unit(unit)[:, 3:])
+    np.testing.assert_allclose(fam.unit_from_coordinates(z, appearance, similarity), unit, atol=1e-9)

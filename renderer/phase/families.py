@@ -312,6 +312,20 @@ class Family:
             rows[~ok] = np.nan
         return rows.reshape(z.shape)
 
+    def coordinates_from_unit(self, unit, appearance: bool = False, similarity: bool = False) -> np.ndarray:
+        """Unit-box points -> the search's coordinates: with ``similarity`` the medium's
+        (:meth:`similarity_from_unit`), then with ``appearance`` the phase function's
+        (:meth:`appearance_from_unit`). In that order: the similarity map reads C-bar from the phase
+        function's unit-box coordinates."""
+        unit = self.similarity_from_unit(unit) if similarity else np.asarray(unit, dtype=np.float64)
+        return self.appearance_from_unit(unit) if appearance else unit
+
+    def unit_from_coordinates(self, z, appearance: bool = False, similarity: bool = False) -> np.ndarray:
+        """The search's coordinates -> unit-box points (:meth:`coordinates_from_unit`'s inverse); NaN
+        rows where there is no phase function of the family or the medium leaves its range."""
+        z = self.unit_from_appearance(z) if appearance else np.asarray(z, dtype=np.float64)
+        return self.unit_from_similarity(z) if similarity else z
+
     @property
     def nested_lobe(self) -> str | None:
         """The single-lobe family this one holds at ``w = 1`` (its forward lobe's); None for a lobe.
