@@ -266,12 +266,16 @@ def fit_families(measurement: Measurement, names: list[str] | None = None, fit_m
             results[name] = fit_family(measurement, families[name], settings, progress=stage_progress(name),
                                        polish=False, start=_nested_start(families, results, name))
     else:
-        starts = {}
+        starts, refined = {}, {}
         for name in order:
             starts[name] = global_fit(measurement, families[name], settings, progress=stage_progress(name),
-                                      start=_nested_start(families, starts, name))
+                                      start=_nested_start(families, {**starts, **refined}, name))
+            if fit_medium and any(families[other].nested_lobe == name for other in names):
+                # a mixture's screen holds the medium where its lobe's local stage puts it (global_fit)
+                refined[name] = continue_fit(measurement, families[name], starts[name], settings,
+                                             progress=stage_progress(name), polish=False, quiet=False)
         results = _race(measurement, families, {name: starts[name] for name in names}, settings,
-                        stage_progress)
+                        stage_progress, refined)
     entries = _ranked(results, families, n_pixels)
     entries = _polish_contenders(measurement, families, results, entries, settings, n_pixels, progress)
     refine_cap = VERIFY_MAX_PHOTONS_FACTOR * (settings or FitSettings()).photons
@@ -688,8 +692,11 @@ def fitted_entry(measurement: Measurement, entry: dict) -> dict:
             "entry_shift_px": [float(dx * scale), float(dy * scale)]}
 
 
-def _race(measurement, families: dict, starts: dict, settings, stage_progress) -> dict:
+def _race(measurement, families: dict, starts: dict, settings, stage_progress, refined: dict | None = None) -> dict:
     """Local stages in order of the global optima's verified log-likelihood, skipping the hopeless.
+
+    ``refined``: families whose local stage has run already (:func:`continue_fit` from their start,
+    ``polish=False, quiet=False``), which are not run again nor skipped.
 
     A family is not refined when, after ``RACE_MIN_REFINED`` others were, its verified global
     optimum trails the best refined family by more than ``RACE_GAIN_FACTOR`` x the largest gain
@@ -706,12 +713,14 @@ def _race(measurement, families: dict, starts: dict, settings, stage_progress) -
         start = starts[name]
         fam = families[name]
         why = _collapsed(fam, start, starts.get(fam.nested_lobe))
+        if name in (refined or {}):
+            why = None
         if why is not None:
             message = f"skipped: {why}; reported at {fam.nested_lobe}'s optimum"
             results[name] = replace(start, status={**start.status, "local": {
                 "code": 0, "message": message, "photons": 0, "skipped": True, "collapsed": True}})
             continue
-        if len(gains) >= RACE_MIN_REFINED:
+        if len(gains) >= RACE_MIN_REFINED and name not in (refined or {}):
             leader = max(results.values(), key=lambda r: r.log_likelihood)
             allowance = RACE_GAIN_FACTOR * max(max(gains), 0.0)
             gap = leader.log_likelihood - start.log_likelihood
@@ -727,20 +736,19 @@ def _race(measurement, families: dict, starts: dict, settings, stage_progress) -
                 results[name] = replace(start, status={**start.status, "local": {
                     "code": 0, "message": message, "photons": 0, "skipped": True}})
                 continue
-        refined = continue_fit(measurement, families[name], start, settings, progress=stage_progress(name),
-                               polish=False, quiet=False)
-        if _could_lead(refined, results.values()):
-            refined = quieter_verification(ForwardModel(measurement, fam), refined, settings or FitSettings())
-        gain = refined.log_likelihood - start.log_likelihood
-        if not math.isfinite(gain) or not refined.status.get("local", {}).get("searched", True):
+        fit = (refined or {}).get(name) or continue_fit(measurement, families[name], start, settings,
+                                                        progress=stage_progress(name), polish=False, quiet=False)
+        if _could_lead(fit, results.values()):
+            fit = quieter_verification(ForwardModel(measurement, fam), fit, settings or FitSettings())
+        gain = fit.log_likelihood - start.log_likelihood
+        if not math.isfinite(gain) or not fit.status.get("local", {}).get("searched", True):
             # a verification with no likelihood (-inf), or no local search (a screen about C-bar,
             # fitting.optimise): no gain to allow for, only two verifications' noise (+-1,100 in log L
             # on the soap benchmark truth, which made more rivals look owed a polish)
-            results[name] = refined
+            results[name] = fit
             continue
         gains.append(gain)
-        results[name] = replace(refined, status={**refined.status, "local": {**refined.status.get("local", {}),
-                                                                             "gain": gain}})
+        results[name] = replace(fit, status={**fit.status, "local": {**fit.status.get("local", {}), "gain": gain}})
     return {name: results[name] for name in starts}
 
 

@@ -403,14 +403,24 @@ SCREEN_PRUNE_STDERRS = 4.0
 #: seeds 2 / 3 / 5 -0.077 / -0.119 / -0.081, and a race at 4x the photons seeds 2 / 3 +0.071 / -0.119 (of 6).
 #: With the medium fitted, the screen about C-bar also holds the medium within +-``SIMILARITY_SCREEN_HALF_WIDTH``
 #: of the start's in the unit coordinates of its similarity coordinates (``Family.similarity_from_unit``:
-#: 0.03 is a factor 1.5 in sigma_s' and 1.48 in sigma_tr): the nested lobe's fit tells the diffuse glow,
-#: which the similarity relation ties to sigma_s' and sigma_tr (soap_mix's hg lobe with its medium: sigma_s'
-#: 1 % and sigma_tr 10 % off the truth's). Over the whole box 128 points in five dimensions left the
-#: medium unsampled (a point within +-0.03 of it in both: 0.4 %): soap_mix's hg+hg with its medium, seed 1,
-#: verified at -43,600 (1.92M photons); with the window -31,700 to -32,500 and seed 2 -28,300 (480k; the
-#: truth -26,900). Their C-bar is 0.06-0.15 off (0.07 and 0.33 at a width of 0): the search stops on the
-#: five-dimensional ridge (``benchmarks/results/fit_history.md``, session 32).
-SIMILARITY_SCREEN_HALF_WIDTH = 0.03
+#: 0.005 is a factor 1.07 in sigma_s' and in sigma_tr), and the start is the nested lobe after its local
+#: stage (:func:`global_fit`): the lobe's fit tells the diffuse glow, which the similarity relation ties
+#: to sigma_s' and sigma_tr, and those are sharp: on soap_mix at the truth (-26,700 in log L at 120k
+#: photons) 0.005 off in either costs ~3,000 and 0.01 ~10,000, where the phase function's ridge from a
+#: fit 0.12 low in C-bar to the truth gains ~1,600. Measured (``benchmarks/results/fit_history.md``,
+#: session 33), soap_mix's hg+hg with its medium, seeds 1 / 2, log L at 480k photons (the truth -26,833 /
+#: -26,919): over the whole box (128 points in five dimensions, a point within +-0.03 of the medium in
+#: both: 0.4 %) -43,600 (1.92M); +-0.03 about the lobe's global optimum C-bar 0.136 / 0.149 low, -31,700 /
+#: -28,300 (that optimum was 0.026 off the truth's medium: seed 2's, C-bar 0.09, sigma_a 0.0036); +-0.005
+#: about it 0.301 low (seed 2); +-0.005 about the lobe's local optimum, with the polish's steps
+#: ``SIMILARITY_STEP`` in the medium's coordinates, 0.100 / 0.046 low at -27,488 / -26,896: the
+#: phase function's ridge is left, not the medium (whose sigma_s' is right to 1-2 % in all of them).
+SIMILARITY_SCREEN_HALF_WIDTH = 0.005
+#: The BOBYQA polish's initial step in the medium's similarity coordinates (the phase function's:
+#: ``POLISH_APPEARANCE_STEP``): ``SIMILARITY_SCREEN_HALF_WIDTH``'s sharpness. The local stage of a lobe
+#: with its medium keeps 0.05 in all (soap_vmf, seed 1, with this step there: sigma_a 0.0165 for 0.01,
+#: log L -41,100 at 480k photons).
+SIMILARITY_STEP = 0.005
 APPEARANCE_SCREEN_POINTS_BASE = 8
 APPEARANCE_SCREEN_MAX_POINTS = 128
 APPEARANCE_SCREEN_HALF_WIDTH = 0.08
@@ -657,6 +667,9 @@ def global_fit(measurement: Measurement, family: Family, settings: FitSettings |
     a two-component family starts at its nested lobe's global optimum (``Family.values_at_nested``;
     that lobe's global stage is run first, and counted in ``nfev`` and ``seconds``;
     ``fitting.model_selection`` passes the one it has), any other family at the unit box's centre.
+    With the medium fitted, the nested lobe's global stage is followed by its local stage
+    (:func:`continue_fit` without polish), whose medium the screen about C-bar holds
+    (``SIMILARITY_SCREEN_HALF_WIDTH``).
     A two-component family is screened and raced (:func:`screen_and_race`): in the unit box when the
     start's C-bar is at least ``SCREEN_MEAN_COSINE``, about the start's C-bar otherwise; a lobe of one
     parameter is searched by DIRECT-L, one with the medium screened and raced in the similarity
@@ -669,8 +682,10 @@ def global_fit(measurement: Measurement, family: Family, settings: FitSettings |
     dim = family.dimension
     renders, seconds = 0, 0.0
     if start is None and family.nested_lobe is not None:
-        lobe = global_fit(measurement, family_by_name(family.nested_lobe, family.fit_medium), settings, progress,
-                          verify=False)
+        lobe_family = family_by_name(family.nested_lobe, family.fit_medium)
+        lobe = global_fit(measurement, lobe_family, settings, progress, verify=False)
+        if family.fit_medium:  # the screen holds the medium where the lobe's local stage puts it
+            lobe = continue_fit(measurement, lobe_family, lobe, settings, progress, polish=False, quiet=False)
         start = nested_start(family, lobe)
         renders, seconds = lobe.nfev, lobe.seconds
     first = np.full(dim, 0.5) if start is None else family.to_unit(start)
@@ -996,7 +1011,10 @@ def _polish(model: ForwardModel, result: FitResult, settings: FitSettings, progr
     polish.set_maxeval(min(int(settings.local_evaluations), POLISH_EVALUATIONS_FACTOR * (2 * family.dimension + 1)))
     polish.set_xtol_rel(settings.xtol_rel)
     appearance = family.dimension > 1
-    polish.set_initial_step(np.full(family.dimension, POLISH_APPEARANCE_STEP if appearance else POLISH_STEP))
+    step = np.full(family.dimension, POLISH_APPEARANCE_STEP if appearance else POLISH_STEP)
+    if family.fit_medium and appearance:
+        step[-2:] = SIMILARITY_STEP
+    polish.set_initial_step(step)
     x, code = _search(model, polish, family.to_unit(values), photons, settings.seed + POLISH_SEED_OFFSET, "polish",
                       status, progress, appearance=appearance, similarity=family.fit_medium)
     status["polish"]["method"] = "bobyqa"

@@ -134,7 +134,8 @@ def test_a_two_component_family_with_its_medium_screens_about_its_lobes_medium_i
         monkeypatch):
     # the nested lobe's fit tells the diffuse glow, hence sigma_s' and sigma_tr (the similarity
     # relation): the screen about C-bar holds them within SIMILARITY_SCREEN_HALF_WIDTH of the start's
-    # (over the whole box, 128 points in five dimensions left soap_mix's medium unsampled)
+    # (over the whole box, 128 points in five dimensions left soap_mix's medium unsampled; 0.005 off in
+    # either costs it ~3,000 in log L)
     class Bowl(AnalyticRenders):
         def value(self, unit, seed):
             return -1e4 * float(np.sum((np.asarray(unit) - 0.5) ** 2))
@@ -236,3 +237,53 @@ def test_a_fit_screened_about_its_mean_cosine_goes_on_from_its_race_winner_witho
     after = stand_in.calls[before:]
     assert [c[2] for c in after] == [settings.seed + optimise.VERIFY_SEED_OFFSET] * len(after)
     assert fit.parameters == pytest.approx(result.parameters)
+
+
+def test_a_two_component_family_with_its_medium_starts_at_its_lobes_local_optimum(monkeypatch):
+    # the lobe's global stage (a screen at 30,000 photons) can leave its medium 0.026 off in the unit
+    # similarity coordinates (soap_mix, seed 2: C-bar 0.09, sigma_a 0.0036), where log L falls by ~3,000
+    # per 0.005; the mixture's screen holds the medium within SIMILARITY_SCREEN_HALF_WIDTH of its
+    # start's, so that start is the lobe after its local stage
+    peak = {3: np.array([0.6, 0.55, 0.45]), 5: np.array([0.6, 0.4, 0.8, 0.55, 0.45])}
+
+    class Bowl(AnalyticRenders):
+        def value(self, unit, seed):
+            unit = np.asarray(unit)
+            return -1e5 * float(np.sum((unit - peak[len(unit)]) ** 2))
+
+    made, screens, locals_ = [], [], []
+    real_model, real_screen, real_continue = optimise.ForwardModel, optimise.screen_and_race, optimise.continue_fit
+
+    def forward_model(measurement, fam):
+        model = real_model(measurement, fam)
+        Bowl(model).install(monkeypatch)
+        monkeypatch.setattr(model, "log_likelihood_stderr", lambda render: 50.0)
+        made.append(fam.name)
+        return model
+
+    def screen_and_race(model, first, settings, status, progress=None, **kwargs):
+        screens.append((model.family.name, np.array(first), kwargs))
+        return real_screen(model, first, settings, status, progress, **kwargs)
+
+    def continue_fit(measurement, fam, result, settings=None, progress=None, polish=True, quiet=True):
+        locals_.append((fam.name, result, polish))
+        out = real_continue(measurement, fam, result, settings, progress, polish, quiet)
+        locals_[-1] = (fam.name, out, polish)
+        return out
+
+    monkeypatch.setattr(optimise, "ForwardModel", forward_model)
+    monkeypatch.setattr(optimise, "screen_and_race", screen_and_race)
+    monkeypatch.setattr(optimise, "continue_fit", continue_fit)
+    monkeypatch.setattr(optimise, "SCREEN_POINTS_BASE", 2)  # the lobe's screen: 16 points
+    fam = family("hg+hg", fit_medium=True)
+    result = global_fit(load_measurement(SAMPLES / "soap_mix.dng"), fam, FitSettings(seed=2), verify=False)
+    (lobe_name, lobe, polished), = locals_
+    assert lobe_name == "hg" and not polished and lobe.status["local"]["coordinates"] == "similarity"
+    lobe_unit = family("hg", fit_medium=True).to_unit([lobe.parameters[n] for n in ("g", "sigma_s_per_mm",
+                                                                                    "sigma_a_per_mm")])
+    np.testing.assert_allclose(lobe_unit, peak[3], atol=2e-3)  # the local stage converged on the bowl
+    screen_name, first, kwargs = screens[-1]
+    assert screen_name == "hg+hg" and kwargs == {"about_mean_cosine": True}
+    np.testing.assert_allclose(first, fam.to_unit(optimise.nested_start(fam, lobe)), atol=1e-6)
+    assert result.status["global"]["method"] == "appearance_screen"
+    assert result.nfev > lobe.nfev  # the lobe's renders, global and local, are counted

@@ -923,3 +923,37 @@ def test_a_family_whose_local_stage_searched_nothing_owes_no_rival_a_polish_by_i
     assert ("gain" in by_name["vmf+vmf"]["status"]["local"]) == searched
     assert report.best["family"] == "hg" and polished[0] == "hg"
     assert ("polish_gain" in by_name["vmf+vmf"]["status"]) == searched
+
+
+def test_with_the_medium_a_mixture_starts_at_its_lobes_local_optimum_and_the_lobe_is_refined_once(monkeypatch):
+    # a mixture's screen holds the medium where its lobe's local stage puts it (fitting.optimise.global_fit);
+    # among all families that lobe's local fit is the race's too, not a second run of the same stage
+    def medium_result(name, log_likelihood, g):
+        fam = family(name, fit_medium=True)
+        values = fam.values_at_nested([g, 0.9, 0.008]) if fam.nested_lobe else [g, 0.9, 0.008]
+        return replace(_fake_result("hg", log_likelihood, 5.0), family=name,
+                       parameters=dict(zip(fam.names, map(float, values))), phase=fam.phase(values).to_spec())
+
+    starts, refined = {}, []
+
+    def global_fit(measurement, fam, settings=None, progress=None, verify=True, start=None):
+        starts[fam.name] = start
+        return medium_result(fam.name, -2000.0, 0.1)  # the global stage's lobe: g 0.1
+
+    def continue_fit(measurement, fam, result, settings=None, progress=None, polish=True, quiet=True):
+        assert not polish
+        refined.append(fam.name)
+        return medium_result(fam.name, -1000.0, 0.3)  # its local stage: g 0.3
+
+    monkeypatch.setattr(selection, "global_fit", global_fit)
+    monkeypatch.setattr(selection, "continue_fit", continue_fit)
+    monkeypatch.setattr(selection, "polish_fit", lambda measurement, fam, result, settings=None, progress=None,
+                        target_share=None, model=None: result)
+    monkeypatch.setattr(selection, "refine_verification", lambda measurement, fam, result, factor=4: result)
+    names = ["hg", "vmf", "hg+iso", "hg+hg"]
+    fit_families(load_measurement(SAMPLES / "soap_hg.dng"), names, fit_medium=True)
+    assert refined.count("hg") == 1 and refined.count("vmf") == 1
+    assert starts["hg"] is None and starts["vmf"] is None
+    for name in ("hg+iso", "hg+hg"):
+        fam = family(name, fit_medium=True)
+        assert list(starts[name]) == pytest.approx(fam.values_at_nested([0.3, 0.9, 0.008]))
