@@ -352,7 +352,7 @@ def write(results: dict) -> None:
         lines += ["", "## Fitted with the medium (`--fit-medium`), own family, default budget", "",
                   "The bundled RAW samples, sigma_s and sigma_a fitted with the phase function (a lobe searched in "
                   "the similarity coordinates sigma_s' and sigma_tr; a two-lobe mixture about its nested lobe's "
-                  "C-bar and medium). The truths' media: sigma_s 0.99, sigma_a 0.01 per mm.", "",
+                  "C-bar and the medium of that lobe's local optimum). The truths' media: sigma_s 0.99, sigma_a 0.01 per mm.", "",
                   _SAMPLE_FIT_HEADER + "renders | abs err C-bar | abs err D_C | sigma_s | sigma_a | load |",
                   "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
         for r in med:
