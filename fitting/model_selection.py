@@ -708,19 +708,17 @@ def _race(measurement, families: dict, starts: dict, settings, stage_progress, r
     local stage searched nothing (``status["local"]["searched"]`` False) records none.
     """
     order = sorted(starts, key=lambda name: -starts[name].log_likelihood)
-    results, gains = {}, []
+    results, gains, refined = {}, [], refined or {}
     for name in order:
         start = starts[name]
         fam = families[name]
-        why = _collapsed(fam, start, starts.get(fam.nested_lobe))
-        if name in (refined or {}):
-            why = None
+        why = None if name in refined else _collapsed(fam, start, starts.get(fam.nested_lobe))
         if why is not None:
             message = f"skipped: {why}; reported at {fam.nested_lobe}'s optimum"
             results[name] = replace(start, status={**start.status, "local": {
                 "code": 0, "message": message, "photons": 0, "skipped": True, "collapsed": True}})
             continue
-        if len(gains) >= RACE_MIN_REFINED and name not in (refined or {}):
+        if len(gains) >= RACE_MIN_REFINED and name not in refined:
             leader = max(results.values(), key=lambda r: r.log_likelihood)
             allowance = RACE_GAIN_FACTOR * max(max(gains), 0.0)
             gap = leader.log_likelihood - start.log_likelihood
@@ -736,8 +734,8 @@ def _race(measurement, families: dict, starts: dict, settings, stage_progress, r
                 results[name] = replace(start, status={**start.status, "local": {
                     "code": 0, "message": message, "photons": 0, "skipped": True}})
                 continue
-        fit = (refined or {}).get(name) or continue_fit(measurement, families[name], start, settings,
-                                                        progress=stage_progress(name), polish=False, quiet=False)
+        fit = refined.get(name) or continue_fit(measurement, families[name], start, settings,
+                                                progress=stage_progress(name), polish=False, quiet=False)
         if _could_lead(fit, results.values()):
             fit = quieter_verification(ForwardModel(measurement, fam), fit, settings or FitSettings())
         gain = fit.log_likelihood - start.log_likelihood
