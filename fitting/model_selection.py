@@ -98,7 +98,7 @@ from renderer.phase.families import FAMILIES, Family, family
 from fitting.optimise import (POLISH_TARGET_SHARE, VERIFICATION_KEYS, VERIFY_MAX_PHOTONS_FACTOR,
                               VERIFY_PHOTONS_FACTOR, VERIFY_SEED_OFFSET, FitResult, FitSettings, ForwardModel,
                               continue_fit, fit_family, global_fit, nested_start, polish_fit, quieter_verification,
-                              refine_verification, screened)
+                              refine_nested_lobe, refine_verification, screened)
 
 __all__ = ["FitReport", "fit_families", "predicted_shape", "DISTINGUISHABLE_BIC", "REFINE_ROUNDS", "REFINE_WORTH_SHARE",
            "RACE_MIN_REFINED", "RACE_GAIN_FACTOR", "RACE_QUIET_STDERRS", "COLLAPSED_SHARE", "POLISH_RIVALS_PER_KIND",
@@ -270,10 +270,11 @@ def fit_families(measurement: Measurement, names: list[str] | None = None, fit_m
         for name in order:
             starts[name] = global_fit(measurement, families[name], settings, progress=stage_progress(name),
                                       start=_nested_start(families, {**starts, **refined}, name))
-            if fit_medium and any(families[other].nested_lobe == name for other in names):
-                # a mixture's screen holds the medium where its lobe's local stage puts it (global_fit)
-                refined[name] = continue_fit(measurement, families[name], starts[name], settings,
-                                             progress=stage_progress(name), polish=False, quiet=False)
+            if any(families[other].nested_lobe == name for other in names):
+                # a mixture starts from its lobe's local stage where that runs one (the medium fitted)
+                lobe = refine_nested_lobe(measurement, families[name], starts[name], settings, stage_progress(name))
+                if lobe is not None:
+                    refined[name] = lobe
         results = _race(measurement, families, {name: starts[name] for name in names}, settings,
                         stage_progress, refined)
     entries = _ranked(results, families, n_pixels)

@@ -112,7 +112,8 @@ from renderer.phase import describe
 from renderer.slab_scene import Medium, SlabScene
 from renderer.slab_tracer import TracerSettings, render_slab
 
-__all__ = ["FitResult", "FitSettings", "fit_family", "global_fit", "continue_fit", "ForwardModel", "verify_fit",
+__all__ = ["FitResult", "FitSettings", "fit_family", "global_fit", "continue_fit", "refine_nested_lobe", "ForwardModel",
+           "verify_fit",
            "refine_verification", "polish_fit", "nested_start", "screen_and_race", "appearance_screen_size", "screened",
            "response_surface_polish",
            "surface_design_points", "band_polish_photons", "BAND_POLISH_STDERR", "VERIFY_PHOTONS_FACTOR",
@@ -654,6 +655,24 @@ def _result(family: Family, unit, success: bool, status: dict, nfev: int, second
                      success=success, status=status, seconds=seconds)
 
 
+def refine_nested_lobe(measurement: Measurement, lobe_family: Family, lobe: FitResult,
+                       settings: FitSettings | None = None,
+                       progress: Callable[[dict], None] | None = None) -> FitResult | None:
+    """The local stage a lobe runs before a two-component family starts from its optimum ``lobe``
+    (its global stage's), or None where it runs none (the medium given).
+
+    With the medium fitted, a mixture's screen holds the medium within ``SIMILARITY_SCREEN_HALF_WIDTH``
+    of its start's, and the medium of a lobe's global optimum (a screen at ``FitSettings.photons``) is
+    off by more (soap_mix, seed 2: sigma_s' and sigma_tr 0.026 and 0.025 off the truth's, in unit
+    similarity coordinates): the mixture starts from the lobe's local stage instead
+    (:func:`continue_fit` without polish). Used by :func:`global_fit` and, among all families, by
+    ``fitting.model_selection``, which keeps that local fit as the lobe's race entry.
+    """
+    if not lobe_family.fit_medium:
+        return None
+    return continue_fit(measurement, lobe_family, lobe, settings, progress, polish=False, quiet=False)
+
+
 def global_fit(measurement: Measurement, family: Family, settings: FitSettings | None = None,
                progress: Callable[[dict], None] | None = None, verify: bool = True,
                start=None) -> FitResult:
@@ -668,7 +687,7 @@ def global_fit(measurement: Measurement, family: Family, settings: FitSettings |
     that lobe's global stage is run first, and counted in ``nfev`` and ``seconds``;
     ``fitting.model_selection`` passes the one it has), any other family at the unit box's centre.
     With the medium fitted, the nested lobe's global stage is followed by its local stage
-    (:func:`continue_fit` without polish), whose medium the screen about C-bar holds
+    (:func:`refine_nested_lobe`), whose medium the screen about C-bar holds
     (``SIMILARITY_SCREEN_HALF_WIDTH``).
     A two-component family is screened and raced (:func:`screen_and_race`): in the unit box when the
     start's C-bar is at least ``SCREEN_MEAN_COSINE``, about the start's C-bar otherwise; a lobe of one
@@ -684,8 +703,7 @@ def global_fit(measurement: Measurement, family: Family, settings: FitSettings |
     if start is None and family.nested_lobe is not None:
         lobe_family = family_by_name(family.nested_lobe, family.fit_medium)
         lobe = global_fit(measurement, lobe_family, settings, progress, verify=False)
-        if family.fit_medium:  # the screen holds the medium where the lobe's local stage puts it
-            lobe = continue_fit(measurement, lobe_family, lobe, settings, progress, polish=False, quiet=False)
+        lobe = refine_nested_lobe(measurement, lobe_family, lobe, settings, progress) or lobe
         start = nested_start(family, lobe)
         renders, seconds = lobe.nfev, lobe.seconds
     first = np.full(dim, 0.5) if start is None else family.to_unit(start)

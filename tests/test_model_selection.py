@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 import fitting.model_selection as selection
+import fitting.optimise as optimise
 from acquisition.load import load_measurement
 from fitting.model_selection import DISTINGUISHABLE_BIC, FitReport, fit_families
 from fitting.optimise import FitResult, FitSettings
@@ -947,6 +948,7 @@ def test_with_the_medium_a_mixture_starts_at_its_lobes_local_optimum_and_the_lob
 
     monkeypatch.setattr(selection, "global_fit", global_fit)
     monkeypatch.setattr(selection, "continue_fit", continue_fit)
+    monkeypatch.setattr(optimise, "continue_fit", continue_fit)  # the lobe's local stage: refine_nested_lobe
     monkeypatch.setattr(selection, "polish_fit", lambda measurement, fam, result, settings=None, progress=None,
                         target_share=None, model=None: result)
     monkeypatch.setattr(selection, "refine_verification", lambda measurement, fam, result, factor=4: result)
