@@ -696,8 +696,8 @@ def fitted_entry(measurement: Measurement, entry: dict) -> dict:
 def _race(measurement, families: dict, starts: dict, settings, stage_progress, refined: dict | None = None) -> dict:
     """Local stages in order of the global optima's verified log-likelihood, skipping the hopeless.
 
-    ``refined``: families whose local stage has run already (:func:`continue_fit` from their start,
-    ``polish=False, quiet=False``), which are not run again nor skipped.
+    ``refined``: families whose local stage has run already (a lobe that a mixture starts from,
+    ``fitting.optimise.refine_nested_lobe``), which are not run again nor skipped.
 
     A family is not refined when, after ``RACE_MIN_REFINED`` others were, its verified global
     optimum trails the best refined family by more than ``RACE_GAIN_FACTOR`` x the largest gain

@@ -251,14 +251,13 @@ def test_a_two_component_family_with_its_medium_starts_at_its_lobes_local_optimu
             unit = np.asarray(unit)
             return -1e5 * float(np.sum((unit - peak[len(unit)]) ** 2))
 
-    made, screens, locals_ = [], [], []
+    screens, locals_ = [], []
     real_model, real_screen, real_continue = optimise.ForwardModel, optimise.screen_and_race, optimise.continue_fit
 
     def forward_model(measurement, fam):
         model = real_model(measurement, fam)
         Bowl(model).install(monkeypatch)
         monkeypatch.setattr(model, "log_likelihood_stderr", lambda render: 50.0)
-        made.append(fam.name)
         return model
 
     def screen_and_race(model, first, settings, status, progress=None, **kwargs):
