@@ -4,8 +4,9 @@ One render realisation's log-likelihood is only piecewise smooth in the paramete
 decisions of the paths flip as they move: jumps of ~100 about a smooth trend at 480k photons on
 the soap samples) and, near g = 0.9, strongly skewed, so a trust-region optimiser stops on its
 steps. A least-squares parabola through a symmetric stencil of renders averages over them. Used
-for the posterior's realisation optima (``fitting.posterior``, step 0) and the polish of
-posterised fits (``fitting.optimise``, stage 3).
+for the polish of posterised fits (``fitting.optimise``, stage 3); until session 35 also for the
+posterior's realisation optima (``fitting.posterior`` now fits one surface to renders of
+independent seeds).
 """
 
 from __future__ import annotations

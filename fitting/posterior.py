@@ -1,41 +1,14 @@
-"""Posteriors with emcee on a render-trained surrogate of the log-likelihood.
+"""Posteriors of a family's parameters from renders: a regression surface of the log-likelihood with its error.
 
 A posterior needs thousands of likelihood evaluations and a render takes
-seconds, so the sampler does not render. Instead (an emulator of the
-family's log-likelihood around the optimum):
+seconds, so the sampler does not render: it samples a quadratic response
+surface of the log-likelihood fitted to a design of renders, and averages
+over that surface's own error, which is the forward model's Monte Carlo
+error (an emulator of the family's log-likelihood around the optimum):
 
-0. **realisations**: the fit's optimum was found with fewer photons, and
-   one render's optimum is off the noise-free one by more than the data's
-   own precision when the data are very informative (soap hg:0.5, 160k
-   photons: 0.0036 in g against 0.0006). The log-likelihood of one
-   realisation is only piecewise smooth in the parameters (jumps of ~100
-   about a smooth trend at 480k photons, from random decisions that flip)
-   and, near g = 0.9, strongly skewed, so a local optimiser stops on its
-   steps. The optimum is therefore found in each of ``MC_REALISATIONS``
-   independent render realisations (seeds; realisation 0 is the design's)
-   by a coordinate-wise polish with least-squares parabolas through
-   symmetric stencils (``fitting.parabola_polish``: ``PROFILE_POINTS`` renders over
-   +-``PROFILE_STEP`` in the coordinate and in C-bar, halving at a vertex,
-   widening while monotone, ``PROFILE_ITERATIONS`` passes) in the sampler's
-   coordinates (chosen first: step 1), the first from the fit's optimum
-   (until 7c9f3a0 a BOBYQA run of 8 + 5 d renders came first; without it
-   the coverage batch stayed at 10 of 10 with 9-19 % fewer renders), the
-   others from random
-   points about the first (``REALISATION_START_SPREAD``: a common start
-   would shrink the scatter). The jackknife over each render's 8 batches
-   would estimate this error with no further render, and was measured
-   against the realisations' scatter: the jackknife of each realisation's
-   last stencils' vertices matched it for one lobe (a soap ``vmf:2`` coverage
-   truth: rms 0.00076 against 0.0007 in kappa's unit coordinate) but was 2x
-   low for a two-lobe mixture (the wax ``0.9*vmf:25+0.1*hg:-0.3`` truth: kappa
-   0.0093 against 0.021, g_b 0.011 against 0.018), whose scatter is the
-   polish's path along weakly determined axes rather than its last
-   stencils' noise; and the jackknife of the design surrogate's peak (no
-   realisations) missed that truth (C-bar [0.8168, 0.8268] against 0.834:
-   the surrogate's own error in three dimensions is no render noise);
-1. **coordinates and design**: before step 0, at the fit's optimum (unit-box
-   coordinates of ``fitting.optimise``) the log-likelihood's Hessian is measured by finite
-   differences (``CURVATURE_STEP``; ``2 d + d (d - 1) / 2`` renders). The
+1. **coordinates**: at the fit's optimum (unit-box coordinates of
+   ``fitting.optimise``) the log-likelihood's Hessian is measured by finite
+   differences (``CURVATURE_STEP``; ``2 d + d (d - 1) / 2`` renders on one seed). The
    sampler's coordinates are the unit box's or the *appearance coordinates*
    (C-bar in place of the forward lobe's coordinate,
    ``Family.appearance_from_unit``) or, with the medium fitted, either of
@@ -50,58 +23,63 @@ family's log-likelihood around the optimum):
    has the similarity relation's ridges (sigma_s (1 - C-bar) and sigma_tr
    fixed) across the unit box's g and sigma_s (a stand-in whose g is known to
    +-0.05: a 95 % interval 0.104 wide in the unit box, 0.196 as it should be
-   in the similarity coordinates, ``tests/test_posterior_degeneracy.py``). In those coordinates the
-   log-likelihood is rendered at ``8 d + 4`` Latin-hypercube points of the
-   box optimum +- scale; the scale per axis is set from the Hessian's
-   inverse (the marginal's width, not the conditional's: along correlated
-   axes the diagonal alone made the box too narrow) so that a Gaussian
-   with that curvature drops ~``BOX_LOG_L_DROP`` in log-likelihood and at
-   least ``BOX_POSTERIOR_DROP`` in log-posterior (the log-likelihood divided
-   by the residuals' inflation, below) at the box's walls (wide enough to
-   hold the 95 % region many times over; a flat axis spans its range),
-   and at least 3x the scatter of the realisations' optima, within
-   [0.002, 0.5].
-   Every design render uses the same photons (``DESIGN_PHOTONS_FACTOR`` x
-   the fit's) and seed (common random numbers), so the sampled surface is smooth.
-   The residuals of the render at the optimum are summed over 2x2 and 4x4
+   in the similarity coordinates, ``tests/test_posterior_degeneracy.py``).
+   The residuals of a render at the optimum are summed over 2x2 and 4x4
    blocks: where they vary more than the noise model's independent pixels
    allow (``fitting.likelihood.residual_correlation``: correlated noise, or a
    systematic misfit), the log-likelihood is divided by that excess (the
    effective number of independent pixels is n / R), so the intervals widen
-   by its square root rather than claim the precision of independent pixels;
-2. **surrogate**: a thin-plate-spline RBF with a quadratic polynomial
-   (``scipy.interpolate.RBFInterpolator``, light smoothing) through the
-   design values; outside the design box the log-posterior is -inf, and if
-   more than 2 % of the samples sit against the box wall the box is doubled
-   along that axis (up to the domain's bounds) and the design repeated (at
-   most twice);
-3. **sampling**: ``emcee.EnsembleSampler`` with ``4 d + 8`` walkers started
-   in a small ball around the optimum, run in chunks until the chain is
-   longer than 50 integrated autocorrelation times and tau changed by less
-   than 5 % (or ``max_steps``); tau, the acceptance fraction and the
-   effective sample size are reported;
-4. **forward-model error**: the chain is moved so that its peak (highest
-   surrogate value) sits at the mean of the realisations' optima, the better
-   estimate of the noise-free optimum (only along directions where the
-   chain is at most ``SHIFT_SPREAD_RATIO`` x wider than that error: on a flat
-   direction both points are arbitrary), and
-   every sample is convolved with the error of that mean: a multivariate
-   Student t with the sample covariance / K and K - 1 degrees of freedom
-   (the covariance is itself estimated from K). Without this step the
-   intervals would be false precision;
-5. **derived quantities**: C-bar, D_C and C-bar^2 of every (thinned) sample;
-   68 % and 95 % central intervals of parameters and functionals;
-6. **verification**: a fresh render (new seed, 4x the design's photons) at the posterior
-   median, whose log-likelihood is reported beside the surrogate's.
+   by its square root rather than claim the precision of independent pixels.
+   ``NOISE_RENDERS`` renders at the optimum on fresh seeds measure the noise of
+   one render's log-likelihood;
+2. **design and surface**: the design box reaches, along each axis, to where
+   the log-likelihood drops ``BOX_LOG_L_DROP``, ``BOX_POSTERIOR_DROP`` in
+   log-posterior and ``BOX_NOISE_DROPS`` x that noise (``_axial_half_widths``:
+   stencils on one seed, doubling up to ``BOX_MAX_STEP``), so that the
+   surface's curvature stands out of its renders' noise. In it,
+   ``DESIGN_COEFFICIENT_FACTOR`` x the quadratic's coefficients Latin-hypercube
+   points are rendered (``DESIGN_PHOTONS_FACTOR`` x the fit's photons), **each
+   on its own seed**, and a full quadratic is fitted by least squares with the
+   sandwich covariance of its coefficients (``_fit_surface``). With independent
+   seeds the points' noise is independent and the coefficients' error is the
+   forward model's. On one seed (common random numbers, sessions 20-34) the
+   noise is one field that moves the whole surface, whose error was then
+   estimated from the optima of five more realisations: on a valley flat within
+   the renders' noise a polish ends where it starts, the realisations agreed
+   with each other and not with the truth (soap_mix ``hg+hg`` with its medium:
+   C-bar 95 % [0.263, 0.342], D_C [1.408, 1.439] for 0.36, 1.531), and the
+   spline through the one seed's renders, whose jumps of ~100-300 in log L are
+   30-100 in log-posterior, held the chain in the highest of them (false
+   precision);
+3. **the posterior averaged over the surface's error**: ``SURFACE_DRAWS``
+   draws of the coefficients (a Student t with the regression's degrees of
+   freedom), each draw's log-likelihood divided by the residuals' inflation,
+   uniform prior within the box and the family; a draw whose curvature is
+   negative definite is sampled exactly (its Gaussian, by rejection), any other
+   by ``emcee.EnsembleSampler`` (``4 d + 8`` walkers; the first chain in chunks
+   until it is longer than 50 integrated autocorrelation times and tau changed
+   by less than 5 %, or ``max_steps``; each later one from where the last ended,
+   for ``BURN_TAUS`` tau of burn-in and ``SAMPLES_PER_DRAW`` independent
+   samples); ``SAMPLES_PER_DRAW`` samples of each are pooled. Where the
+   surface's own posterior (its least-squares coefficients) reaches a wall of
+   the box, the box moves there and, along an axis the surface does not resolve
+   (``_Surface.resolved``), doubles; where only the draws reach it, the next
+   round adds renders to the same box; three rounds at most. (Growing an axis
+   the surface resolves took the quadratic past its reach: soap_mix's sharp
+   medium axes doubled twice and the residual sd rose from 294 to 5,394.)
+   The scatter of the draws' posterior means is reported as the forward model's
+   error of the posterior's centre (``Posterior.forward_model_sigma``);
+4. **derived quantities**: C-bar, D_C and C-bar^2 of every sample; 68 % and 95 %
+   central intervals of parameters and functionals;
+5. **verification**: a fresh render (new seed, 4x the design's photons) at the
+   posterior median, whose log-likelihood is reported beside the surface's.
 
 The prior is uniform in the sampler's coordinates: in the unit box, uniform
 in g and w and log-uniform in kappa, sigma_s and sigma_a; in the appearance
 coordinates, uniform in C-bar and the others; in the similarity coordinates,
-log-uniform in sigma_s' and sigma_tr. Samples that step 4 moves off the family (C-bar < 0,
-a forward lobe past its bound: outside the prior's support) are dropped.
-Degenerate families (Fig. 1a) show as wide or multi-modal posteriors because
-the surrogate is fitted to the rendered surface, not to a Gaussian, over a
-box that follows the degenerate direction
+log-uniform in sigma_s' and sigma_tr. Degenerate families (Fig. 1a) show as
+wide posteriors: the box follows the degenerate direction, along which the
+surface is flat and its draws tilt either way
 (``tests/test_posterior_degeneracy.py``).
 """
 
@@ -115,16 +93,13 @@ from typing import Callable
 
 import emcee
 import numpy as np
-from scipy.interpolate import RBFInterpolator
 from scipy.stats import qmc
 
 from acquisition.measurement import Measurement
 from renderer.phase.families import Family
 from fitting.entry_point import bilinear_shift
 from fitting.likelihood import ResidualCorrelation, residual_correlation
-from fitting.optimise import FitResult, FitSettings, ForwardModel, surface_design_points
-from fitting.parabola_polish import (PROFILE_ITERATIONS, PROFILE_POINTS, PROFILE_STEP, parabola_polish,
-                                     parabola_steps)
+from fitting.optimise import FitResult, FitSettings, ForwardModel, _quadratic_features
 
 __all__ = ["Posterior", "sample_posterior", "BOX_LOG_L_DROP", "BOX_POSTERIOR_DROP"]
 
@@ -137,13 +112,6 @@ BOX_LOG_L_DROP = 30.0
 #: enlarged every time (28 more renders for three parameters).
 BOX_POSTERIOR_DROP = 10.0
 
-#: Independent noise realisations (seeds) of the renders for the forward-model error of the optimum.
-MC_REALISATIONS = 5
-
-#: Standard deviation (unit box) of the random start of each further realisation's polish
-#: about the first optimum.
-REALISATION_START_SPREAD = 0.02
-
 #: Photons of a posterior design render, in units of ``FitSettings.photons``.
 DESIGN_PHOTONS_FACTOR = 16
 
@@ -151,49 +119,12 @@ DESIGN_PHOTONS_FACTOR = 16
 CORRELATION_PHOTONS_FACTOR = 4
 
 
-def _forward_model_error(optima) -> tuple[np.ndarray, np.ndarray]:
-    """(mean, covariance) of the optimum over independent render realisations.
-
-    ``optima`` holds the optimum of each realisation (rows, unit box). Their
-    mean is the better estimate of the noise-free optimum; the sample
-    covariance (ddof 1) is the forward-model error of one realisation's optimum.
-    """
-    optima = np.atleast_2d(optima)
-    cov = np.atleast_2d(np.cov(optima, rowvar=False, ddof=1))
-    return optima.mean(axis=0), cov
-
-
-#: Step 4 moves the chain only along directions where its spread is less than this many times the
-#: forward-model error's: along wider ones that error is negligible (it adds < 6 % to the width), and
-#: on a flat direction (a degenerate family) the chain's peak and the realisations' optima are both
-#: arbitrary, so their difference is noise that would push the chain against the box (measured: a
-#: shift of 0.56 in g_b's unit coordinate on the flat-axis test, which piled the chain on the bound).
-SHIFT_SPREAD_RATIO = 3.0
-
-
-def _resolved_shift(shift, chain, mc_cov) -> np.ndarray:
-    """The components of step 4's ``shift`` along the directions the data resolve.
-
-    In the eigenbasis of the chain's covariance, a component is kept where the
-    chain's standard deviation along it is at most ``SHIFT_SPREAD_RATIO`` x the
-    forward-model error's (``mc_cov``) along it, and dropped elsewhere.
-    """
-    shift = np.asarray(shift, dtype=float)
-    if len(chain) < 2 * len(shift) + 2:
-        return shift
-    vals, vecs = np.linalg.eigh(np.atleast_2d(np.cov(chain, rowvar=False)))
-    spread = np.sqrt(np.maximum(vals, 0.0))
-    error = np.sqrt(np.maximum(np.einsum("ik,ij,jk->k", vecs, np.atleast_2d(mc_cov), vecs), 0.0))
-    keep = spread <= SHIFT_SPREAD_RATIO * error
-    return vecs @ np.where(keep, vecs.T @ shift, 0.0)
-
-
 def _student_t_draws(rng, cov, dof: int, n: int) -> np.ndarray:
     """``n`` draws of a multivariate Student t with scale matrix ``cov`` and ``dof`` degrees of freedom.
 
-    The error of a mean of ``dof + 1`` realisations whose covariance is itself
-    estimated from them (the t, not the normal, keeps the interval honest when
-    the covariance estimate is low by chance).
+    The error of an estimate whose covariance is itself estimated with ``dof`` degrees of freedom
+    (the surface's coefficients, step 3): the t, not the normal, keeps the interval honest when the
+    covariance estimate is low by chance.
     """
     d = cov.shape[0]
     vals, vecs = np.linalg.eigh(0.5 * (cov + cov.T))
@@ -214,22 +145,25 @@ class Posterior:
     samples : dict
         Thinned samples by name (lists), for plots.
     tau : list of float
-        Integrated autocorrelation time per coordinate (steps).
+        Integrated autocorrelation time per coordinate (steps) of the first
+        chain (step 3); 1 when every draw was sampled exactly.
     acceptance : float
-        Mean acceptance fraction.
+        Mean acceptance fraction (of the chains' moves, or of the exact draws'
+        rejection sampling).
     effective_samples : float
-        walkers * steps / max(tau).
+        The exact draws' samples plus walkers * steps / max(tau) of the chains.
     converged : bool
-        Chain longer than 50 tau with a stable tau.
+        The first chain longer than 50 tau with a stable tau (True with no chain).
     design_renders : int
     surrogate_log_likelihood, verified_log_likelihood : float
-        At the posterior median: surrogate and a fresh render.
+        At the posterior median: the surface and a fresh render.
     seconds : float
     notes : list of str
     forward_model_sigma : dict
         By sampler coordinate (``mean_cosine`` first in the appearance
         coordinates, else the parameters' unit-box coordinates): the standard
-        deviation of one render realisation's optimum (step 4).
+        deviation of the posterior's mean over the surface's draws, the
+        forward model's Monte Carlo error of the posterior's centre (step 3).
     noise_inflation : float
         The residual correlation's inflation (step 1: the largest block-sum
         ratio, at least 1), by which the log-likelihood was divided.
@@ -394,12 +328,6 @@ def _regularised(hessian) -> np.ndarray:
     return (vecs * np.maximum(vals, 0.0)) @ vecs.T + PRIOR_PRECISION * np.eye(len(vals))
 
 
-def _marginal_variance(hessian) -> np.ndarray:
-    """Per axis, the variance of the marginal of a Gaussian with curvature ``hessian`` (regularised):
-    the diagonal of its inverse, at least 1 / H_ii (the conditional's)."""
-    return np.diag(np.linalg.inv(_regularised(hessian)))
-
-
 #: Differences of ``_misalignment`` below this are rounding (a sum of logs of ratios near 1).
 MISALIGNMENT_TIE = 1e-9
 
@@ -448,6 +376,264 @@ def _sampling_coordinates(family: Family, x0, hessian_unit) -> tuple[_Coordinate
     return best, best_hessian
 
 
+#: Renders of each design round per coefficient of the full quadratic ((d + 1)(d + 2) / 2).
+DESIGN_COEFFICIENT_FACTOR = 4
+
+#: Renders at the fit's optimum on fresh seeds, for the noise of one render's log-likelihood.
+NOISE_RENDERS = 8
+
+#: The design box's walls are where the log-likelihood has dropped at least this many times the
+#: renders' noise (besides ``BOX_LOG_L_DROP`` and ``BOX_POSTERIOR_DROP``): the surface's curvature
+#: must stand out of the noise of its design's renders.
+BOX_NOISE_DROPS = 8.0
+
+#: The axial probes that size the box: their first half-width (sampler's coordinates), and how far it
+#: may halve or double.
+BOX_FIRST_STEP = 0.02
+BOX_MIN_STEP = 5e-4
+BOX_MAX_STEP = 0.16
+
+#: Draws of the surface's coefficients (their posterior: the regression's Student t), each sampled
+#: by its own chain; and the samples kept of each.
+SURFACE_DRAWS = 40
+SAMPLES_PER_DRAW = 250
+
+#: Burn-in of each later draw's chain, in autocorrelation times of the first draw's.
+BURN_TAUS = 5
+
+#: Seeds of the design's renders: ``settings.seed + DESIGN_SEED_OFFSET + k`` for the k-th.
+DESIGN_SEED_OFFSET = 40_000
+
+
+@dataclass(frozen=True)
+class _Surface:
+    """A full quadratic of the log-likelihood over the design box (step 2) and the error of its
+    coefficients: ``value(z) = features((z - mid) / half) @ coef``."""
+
+    mid: np.ndarray
+    half: np.ndarray
+    coef: np.ndarray
+    coef_cov: np.ndarray
+    dof: int
+    residual_sd: float
+    points: int
+
+    def value(self, z, coef=None) -> np.ndarray:
+        z = np.atleast_2d(z)
+        return _quadratic_features((z - self.mid) / self.half) @ (self.coef if coef is None else coef)
+
+    def quadratic(self, coef=None) -> np.ndarray:
+        """The quadratic term's matrix Q (``s^T Q s`` in the box's scaled coordinates s)."""
+        coef = self.coef if coef is None else coef
+        dim = len(self.mid)
+        quad = np.zeros((dim, dim))
+        k = dim + 1
+        for i in range(dim):
+            for j in range(i, dim):
+                quad[i, j] = quad[j, i] = coef[k] if i == j else coef[k] / 2.0
+                k += 1
+        return quad
+
+    def resolved(self, inflation: float) -> np.ndarray:
+        """Per axis, whether the posterior's marginal along it (of a Gaussian with the surface's curvature
+        divided by ``inflation``, negative eigenvalues clipped and the prior's precision added:
+        ``_regularised``) has its 95 % within a quarter of the box's width: such an axis's wall is not
+        what holds the posterior in. (The conditional, the diagonal alone, called the soap_mix mixture's
+        g_b and w resolved, and the box moved along its valley without reaching its end.)"""
+        variance = np.diag(np.linalg.inv(_regularised(-2.0 * self.quadratic() / inflation)))
+        return 1.96 * np.sqrt(variance) < 0.25
+
+    def draws(self, rng, n: int) -> np.ndarray:
+        """``n`` coefficient vectors from the coefficients' posterior (a Student t about the least-squares
+        estimate with the sandwich covariance and the residuals' degrees of freedom)."""
+        return self.coef + _student_t_draws(rng, self.coef_cov, self.dof, n)
+
+
+def _fit_surface(points, values, box_lo, box_hi) -> _Surface:
+    """A full quadratic through ``values`` at ``points`` by least squares [Box1951]_, with the
+    heteroscedasticity-consistent (HC2: squared residuals over 1 - leverage) covariance of its
+    coefficients [MacKinnon1985]_: the renders' noise grows away from the peak (soap_mix: sd 40-50 in
+    log L at the truth, 120-200 0.01 off in C-bar), and a misfit of the quadratic shows in the
+    residuals where it is. HC3 (over (1 - leverage)^2) overstated the coefficients' scatter by 1.4-1.9x
+    at 4 points per coefficient; HC2 is within 0.85-1.08 of it
+    (``tests/test_posterior_forward_model_error.py``).
+
+    .. [Box1951] G. E. P. Box and K. B. Wilson, "On the experimental attainment of optimum conditions",
+       *J. R. Stat. Soc. B* 13, 1-45 (1951).
+    .. [MacKinnon1985] J. G. MacKinnon and H. White, "Some heteroskedasticity-consistent covariance
+       matrix estimators with improved finite sample properties", *J. Econometrics* 29, 305-325 (1985).
+    """
+    mid, half = 0.5 * (box_lo + box_hi), 0.5 * (box_hi - box_lo)
+    features = _quadratic_features((np.asarray(points) - mid) / half)
+    values = np.asarray(values, dtype=float)
+    n, p = features.shape
+    coef, *_ = np.linalg.lstsq(features, values, rcond=None)
+    residuals = values - features @ coef
+    bread = np.linalg.pinv(features.T @ features)
+    leverage = np.clip(np.einsum("ij,jk,ik->i", features, bread, features), 0.0, 1.0 - 1e-6)
+    meat = features.T @ (features * (residuals**2 / (1.0 - leverage))[:, None])
+    cov = bread @ meat @ bread
+    return _Surface(mid, half, coef, 0.5 * (cov + cov.T), max(n - p, 1),
+                    float(np.sqrt(residuals @ residuals / max(n - p, 1))), n)
+
+
+def _axial_half_widths(log_l_z, z0, f0: float, target: float, lo, hi) -> tuple[np.ndarray, int]:
+    """Per axis of the sampler's coordinates, the half-width over which the log-likelihood drops about
+    ``target`` from ``f0`` at ``z0`` (one seed: common random numbers): from ``BOX_FIRST_STEP``,
+    doubling while it drops less (up to ``BOX_MAX_STEP``); where the first stencil drops more than 4x,
+    the width of a parabola through it that drops ``target`` (at least ``BOX_MIN_STEP``); the end of a
+    stencil outside the family does not count. (half-widths, renders)."""
+    dim = len(z0)
+    half = np.full(dim, BOX_FIRST_STEP)
+    renders = 0
+    for i in range(dim):
+        while True:
+            ends = []
+            for sign in (-1.0, 1.0):
+                z = np.array(z0, dtype=float)
+                z[i] = np.clip(z[i] + sign * half[i], lo[i], hi[i])
+                value = log_l_z(z)
+                renders += 1
+                if value > -1e299:
+                    ends.append(value)
+            drop = f0 - float(np.mean(ends)) if ends else math.inf
+            if drop < target and half[i] < BOX_MAX_STEP:
+                half[i] = min(2.0 * half[i], BOX_MAX_STEP)
+            elif drop > 4.0 * target and math.isfinite(drop) and half[i] == BOX_FIRST_STEP:
+                # a sharp axis, where the renders' noise is small beside the drop: the quadratic's width
+                half[i] = max(half[i] * math.sqrt(target / drop), BOX_MIN_STEP)
+                break
+            else:
+                break
+    return half, renders
+
+
+#: A draw of the surface whose curvature is negative definite is sampled exactly, by rejection from
+#: its Gaussian onto the box and the family, when at least this fraction of the Gaussian is there.
+GAUSSIAN_ACCEPTANCE = 0.05
+
+
+def _gaussian_draw(surface: _Surface, coef, inflation: float, box_lo, box_hi, feasible, rng):
+    """``SAMPLES_PER_DRAW`` samples of the draw ``coef`` of the surface (divided by ``inflation``) within
+    the box and the family, drawn from its Gaussian by rejection; None when that draw's curvature is
+    not negative definite or too little of its Gaussian is there (``GAUSSIAN_ACCEPTANCE``). (samples,
+    the fraction accepted)."""
+    dim = len(surface.mid)
+    gradient = coef[1:dim + 1]
+    quad = surface.quadratic(coef)
+    precision = -2.0 * quad / inflation  # in the box's scaled coordinates
+    vals, vecs = np.linalg.eigh(precision)
+    if not np.all(vals > 0.0):
+        return None
+    mean = np.linalg.solve(-2.0 * quad, gradient)
+    kept, tried = [], 0
+    while sum(len(k) for k in kept) < SAMPLES_PER_DRAW:
+        batch = 4 * SAMPLES_PER_DRAW
+        scaled = mean + (rng.normal(size=(batch, dim)) / np.sqrt(vals)) @ vecs.T
+        z = surface.mid + surface.half * scaled
+        ok = np.all((z > box_lo) & (z < box_hi), axis=1)
+        ok[ok] = feasible(z[ok])
+        kept.append(z[ok])
+        tried += batch
+        if sum(len(k) for k in kept) < GAUSSIAN_ACCEPTANCE * tried:
+            return None
+    return np.vstack(kept)[:SAMPLES_PER_DRAW], sum(len(k) for k in kept) / tried
+
+
+def _sample_draw(log_prob, start, walkers: int, max_steps: int, rng, tau=None):
+    """One chain (``emcee.EnsembleSampler``) of one draw of the surface: (flat chain after burn-in and
+    thinning, the walkers' last positions, tau, acceptance, steps, converged).
+
+    Without ``tau``, in chunks of 500 steps until the chain is longer than 50 integrated
+    autocorrelation times and tau changed by less than 5 % (or ``max_steps``). With the ``tau`` of a
+    converged chain of a neighbouring draw (the next draw starts where that chain ended), for
+    ``BURN_TAUS`` tau of burn-in and as many more steps as give ``SAMPLES_PER_DRAW`` independent samples
+    (at least ``BURN_TAUS`` tau): 40 draws of a converged chain each took 110 s for three coordinates.
+    """
+    dim = start.shape[1]
+    sampler = emcee.EnsembleSampler(walkers, dim, log_prob, vectorize=True)
+    # emcee's moves draw from a copy of numpy's global state unless given one: seeded from ``rng``,
+    # a posterior is the same in every process (before, two runs of one fit's posterior gave C-bar
+    # 95 % upper ends 0.707 and 0.530: soap_hg with its medium, session 32)
+    sampler.random_state = np.random.RandomState(int(rng.integers(2**32))).get_state()
+    if tau is not None:
+        t = max(float(np.max(tau)), 1.0)
+        burn = int(math.ceil(BURN_TAUS * t))
+        steps = min(burn + max(burn, int(math.ceil(t * SAMPLES_PER_DRAW / walkers))), max(max_steps // 10, 1000))
+        burn = min(burn, steps // 2)
+        sampler.run_mcmc(start, steps, progress=False)
+        chain = sampler.get_chain(discard=burn, flat=True, thin=max(int(t / 2), 1))
+        return (chain, sampler.get_last_sample().coords, np.asarray(tau), float(np.mean(sampler.acceptance_fraction)),
+                steps, True)
+    state, tau_old, converged, steps = start, None, False, 0
+    while steps < max_steps:
+        state = sampler.run_mcmc(state, 500, progress=False)
+        steps += 500
+        tau = sampler.get_autocorr_time(tol=0)
+        if tau_old is not None and np.all(steps > 50 * tau) and np.all(np.abs(tau - tau_old) < 0.05 * tau):
+            converged = True
+            break
+        tau_old = tau
+    chain = sampler.get_chain(discard=int(2 * np.max(tau)) + 1, flat=True, thin=max(int(np.max(tau) / 2), 1))
+    return chain, sampler.get_last_sample().coords, tau, float(np.mean(sampler.acceptance_fraction)), steps, converged
+
+
+@dataclass
+class _DrawsRun:
+    """Samples of the posteriors of some draws of the surface (:func:`_posterior_of_draws`)."""
+
+    chains: list
+    centres: list
+    acceptances: list
+    tau: np.ndarray
+    converged: bool
+    effective_samples: float
+
+
+def _posterior_of_draws(coefs, surface: _Surface, inflation: float, box, feasible, top: float, start,
+                        max_steps: int, rng, progress=None) -> _DrawsRun:
+    """``SAMPLES_PER_DRAW`` samples of the posterior of each draw ``coefs`` of the surface (log-likelihood
+    divided by ``inflation``, uniform within the box and the family): exactly from a Gaussian
+    (:func:`_gaussian_draw`) where it can, else by a chain (:func:`_sample_draw`; the first chain
+    runs to convergence, each later one starts where the last ended). tau is the first chain's (1
+    with none: independent samples); the effective samples count the exact ones and walkers x steps /
+    tau of the chains."""
+    box_lo, box_hi = box
+    walkers, dim = start.shape
+    start = np.clip(start, box_lo + 1e-9 * (box_hi - box_lo), box_hi - 1e-9 * (box_hi - box_lo))
+    start[~feasible(start)] = 0.5 * (box_lo + box_hi) if not feasible(surface.mid)[0] else surface.mid
+    chains, centres, acceptances = [], [], []
+    tau, converged, exact_samples, steps_run = None, True, 0, 0
+    for coef in coefs:
+        def log_prob(x, coef=coef):
+            x = np.atleast_2d(x)
+            ok = np.all((x > box_lo) & (x < box_hi), axis=1) & feasible(x)
+            out = np.full(len(x), -np.inf)
+            if ok.any():
+                out[ok] = (surface.value(x[ok], coef) - top) / inflation
+            return out
+
+        exact = _gaussian_draw(surface, coef, inflation, box_lo, box_hi, feasible, rng)
+        if exact is not None:
+            chain, acceptance = exact
+            exact_samples += len(chain)
+        else:
+            chain, start, tau_b, acceptance, steps, converged_b = _sample_draw(log_prob, start, walkers, max_steps,
+                                                                              rng, tau)
+            if tau is None:  # the first chain (converged): its tau sets the later chains' lengths
+                tau, converged = tau_b, converged_b
+            steps_run += steps
+        acceptances.append(acceptance)
+        pick = rng.choice(len(chain), size=SAMPLES_PER_DRAW, replace=len(chain) < SAMPLES_PER_DRAW)
+        chains.append(chain[pick])
+        centres.append(chain.mean(axis=0))
+        if progress is not None:
+            progress({"stage": "sampling", "draw": len(chains), "of": len(coefs)})
+    tau = np.ones(dim) if tau is None else np.asarray(tau)
+    return _DrawsRun(chains, centres, acceptances, tau, converged,
+                     exact_samples + walkers * steps_run / max(float(np.max(tau)), 1.0))
+
+
 def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
                      settings: FitSettings | None = None, max_steps: int = 20_000,
                      seed: int = 0, progress: Callable[[dict], None] | None = None) -> Posterior:
@@ -459,6 +645,8 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
     dim = family.dimension
     x0 = family.to_unit([fit.parameters[n] for n in family.names])
     notes = []
+    rng = np.random.default_rng(seed)
+    design_seeds = iter(range(settings.seed + DESIGN_SEED_OFFSET, settings.seed + DESIGN_SEED_OFFSET + 10**6))
 
     def log_l(unit, seed=settings.seed) -> float:
         values = family.from_unit(unit)
@@ -469,13 +657,11 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
             progress({"stage": "design", "nfev": model.renders})
         return like.log_likelihood
 
-    # the sampler's coordinates: the unit box's or the appearance coordinates, whichever the
-    # log-likelihood's curvature at the fit's optimum is closer to axis-aligned in (the design box
-    # is axis-aligned and grows along axes; step 0's polish is coordinate-wise)
+    # 1. the sampler's coordinates: those the log-likelihood's curvature at the fit's optimum is
+    # closest to axis-aligned in (the design box is axis-aligned and grows along axes)
     f_fit = log_l(x0)
-    hessian_unit, probes_x, probes_y = _unit_hessian(log_l, x0, f_fit, CURVATURE_STEP)
-    design_u, design_y = [x0] + probes_x, [f_fit] + probes_y
-    coords, hessian = _sampling_coordinates(family, x0, hessian_unit)
+    hessian_unit, _, _ = _unit_hessian(log_l, x0, f_fit, CURVATURE_STEP)
+    coords, _ = _sampling_coordinates(family, x0, hessian_unit)
     to_unit, z_lo, z_hi = coords.to_unit, coords.lo, coords.hi
     if coords.kind != "unit box":
         notes.append(f"sampled in the {coords.kind} ({', '.join(coords.names)}): the local curvature is closer "
@@ -485,131 +671,90 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
         unit = to_unit(z)
         return -1e300 if np.isnan(unit[0]) else log_l(unit, seed)
 
-    # 0. the optimum in MC_REALISATIONS independent render realisations (realisation 0 is the
-    # design's), from the fit's optimum, which was found with fewer photons
-    seeds = [settings.seed + 7919 * k for k in range(MC_REALISATIONS)]
-    def feasible(z) -> bool:
-        return not np.isnan(to_unit(z)[0])
+    def feasible(rows) -> np.ndarray:
+        return ~np.isnan(to_unit(np.atleast_2d(rows))[:, 0])
 
-    first = coords.from_unit(x0)
-    steps = parabola_steps(family, first, coords.to_unit, coords.lo, coords.hi)
-    optima = [parabola_polish(log_l_z, first, steps, PROFILE_ITERATIONS, PROFILE_POINTS, z_lo, z_hi, feasible)]
-    rng = np.random.default_rng(seed)
-    for k, seed_k in enumerate(seeds[1:], start=1):
-        if progress is not None:
-            progress({"stage": "realisations", "realisation": k, "of": MC_REALISATIONS})
-        # each polish starts at a random point near the first optimum: on a piecewise smooth
-        # surface it ends near where it starts, and a common start would shrink the scatter
-        spread = REALISATION_START_SPREAD * steps / PROFILE_STEP
-        start = np.clip(optima[0] + spread * rng.normal(size=dim), z_lo, z_hi)
-        if not feasible(start):  # off the family (past a bound of the forward lobe): mirrored
-            start = np.clip(2.0 * optima[0] - start, z_lo, z_hi)
-        optimum = parabola_polish(lambda x, s=seed_k: log_l_z(x, s), start if feasible(start) else optima[0],
-                                   steps, PROFILE_ITERATIONS, PROFILE_POINTS, z_lo, z_hi, feasible)
-        optima.append(optimum if feasible(optimum) else optima[0])
-    optima_z = np.array(optima)
-    centre, mc_cov = _forward_model_error(optima_z)
-    mc_sigma = np.sqrt(np.diag(mc_cov))
-    x0 = optima_z[0]
-
-    # 1. at the optimum, the residuals' correlation (RAW)
-    f0, correlation = _optimum_and_correlation(model, family.from_unit(to_unit(x0)), photons, settings.seed)
+    # the residuals' correlation (RAW) at the optimum, and the noise of one render's log-likelihood there
+    z0 = coords.from_unit(x0)
+    _, correlation = _optimum_and_correlation(model, family.from_unit(x0), photons, settings.seed)
     inflation = correlation.inflation
     if inflation > 1.0:
         notes.append(f"residuals correlated beyond the noise model (block-sum excess "
                      + ", ".join(f"{k}x{k} px {r:.2f}" for k, r in correlation.ratios.items())
                      + f"): the log-likelihood is divided by {inflation:.2f}")
+    design_z, design_y = [], []
+    for _ in range(NOISE_RENDERS):
+        design_z.append(z0)
+        design_y.append(log_l_z(z0, next(design_seeds)))
+    noise = float(np.std([f_fit] + design_y, ddof=1))
 
-    # the box reaches ~BOX_LOG_L_DROP below the maximum log-likelihood and BOX_POSTERIOR_DROP below the
-    # maximum log-posterior along each axis's marginal, and holds the realisations' optima
-    drop = max(BOX_LOG_L_DROP, BOX_POSTERIOR_DROP * inflation)
-    scale = np.clip(np.maximum(np.sqrt(2.0 * drop * _marginal_variance(hessian)), 3.0 * mc_sigma), 0.002, 0.5)
-    design_x = list(coords.from_unit(np.array(design_u))) + [x0]
-    design_y.append(f0)
-
+    # 2. the design box: along each axis to where log L has dropped BOX_LOG_L_DROP, BOX_POSTERIOR_DROP in
+    # log-posterior and BOX_NOISE_DROPS x the renders' noise; grown where the posterior reaches a wall
+    target = max(BOX_LOG_L_DROP, BOX_POSTERIOR_DROP * inflation, BOX_NOISE_DROPS * noise)
+    half, _ = _axial_half_widths(log_l_z, z0, f_fit, target, z_lo, z_hi)
+    n_design = DESIGN_COEFFICIENT_FACTOR * (dim + 1) * (dim + 2) // 2
+    walkers = 4 * dim + 8
+    centre = z0
     for attempt in range(3):
-        box_lo = np.clip(x0 - scale, z_lo, z_hi)
-        box_hi = np.clip(x0 + scale, z_lo, z_hi)
-        lhs = qmc.LatinHypercube(d=dim, seed=rng).random(surface_design_points(dim))
-        for u in lhs:
-            x = box_lo + u * (box_hi - box_lo)
-            design_x.append(x)
-            design_y.append(log_l_z(x))
-        xs, ys = np.array(design_x), np.array(design_y)
-        ok = ys > -1e299
-        span = (box_hi - box_lo)
-        surrogate = RBFInterpolator((xs[ok] - box_lo) / span, ys[ok], kernel="thin_plate_spline",
-                                    degree=2, smoothing=1e-3 * max(len(ys), 1))
-        best = float(np.max(ys[ok]))
+        box_lo, box_hi = np.clip(centre - half, z_lo, z_hi), np.clip(centre + half, z_lo, z_hi)
+        # every design render has its own seed: the noise of the points is independent, and the
+        # regression's error is the renders' (a common seed's noise is one smooth field that moves
+        # the whole surface's peak: the "realisations" of sessions 20-34, start-dependent on a valley)
+        for u in qmc.LatinHypercube(d=dim, seed=rng).random(n_design):
+            z = box_lo + u * (box_hi - box_lo)
+            if feasible(z)[0]:
+                design_z.append(z)
+                design_y.append(log_l_z(z, next(design_seeds)))
+        zs, ys = np.array(design_z), np.array(design_y)
+        inside = np.all((zs >= box_lo - 1e-12) & (zs <= box_hi + 1e-12), axis=1) & (ys > -1e299)
+        surface = _fit_surface(zs[inside], ys[inside], box_lo, box_hi)
 
-        def log_prob(x):
-            # vectorised over walkers; uniform prior in the appearance coordinates within the box
-            x = np.atleast_2d(x)
-            inside = np.all((x > box_lo) & (x < box_hi), axis=1) & ~np.isnan(to_unit(x)[:, 0])
-            out = np.full(len(x), -np.inf)
-            if inside.any():
-                value = surrogate((x[inside] - box_lo) / span)
-                out[inside] = np.where(np.isfinite(value), (value - best) / inflation, -np.inf)
-            return out
+        # 3. the posterior averaged over the surface's error: each draw of its coefficients, divided by
+        # the residuals' inflation, within the box (uniform prior). The box grows along an axis where
+        # the surface's own posterior (its least-squares coefficients) reaches a wall; where only its
+        # draws do, the surface is too uncertain and the next round adds renders to the same box
+        # (growing then doubled a sharp axis past the quadratic's reach: soap_mix with its medium, the
+        # residual sd rose from 294 to 1,684)
+        span = box_hi - box_lo
 
-        walkers = 4 * dim + 8
-        start = x0 + 0.01 * scale * rng.normal(size=(walkers, dim))
-        start = np.clip(start, box_lo + 1e-9, box_hi - 1e-9)
-        sampler = emcee.EnsembleSampler(walkers, dim, log_prob, vectorize=True)
-        # emcee's moves draw from a copy of numpy's global state unless given one: seeded from ``seed``,
-        # a posterior is the same in every process (before, two runs of one fit's posterior gave C-bar
-        # 95 % upper ends 0.707 and 0.530: soap_hg with its medium, session 32)
-        sampler.random_state = np.random.RandomState(int(rng.integers(2**32))).get_state()
-        state = start
-        tau_old = None
-        converged = False
-        steps = 0
-        while steps < max_steps:
-            state = sampler.run_mcmc(state, 500, progress=False)
-            steps += 500
-            tau = sampler.get_autocorr_time(tol=0)
-            if progress is not None:
-                progress({"stage": "sampling", "steps": steps, "tau": float(np.max(tau))})
-            if tau_old is not None and np.all(steps > 50 * tau) and np.all(np.abs(tau - tau_old) < 0.05 * tau):
-                converged = True
-                break
-            tau_old = tau
-        kept = dict(discard=int(2 * np.max(tau)) + 1, flat=True, thin=max(int(np.max(tau) / 2), 1))
-        chain = sampler.get_chain(**kept)
-        chain_log_prob = sampler.get_log_prob(**kept)
-        at_wall = np.mean((chain - box_lo < 0.02 * span) | (box_hi - chain < 0.02 * span), axis=0)
-        grow = (at_wall > 0.02) & ((box_lo > z_lo + 1e-5) | (box_hi < z_hi - 1e-5))
-        if not grow.any() or attempt == 2:
-            if grow.any():
-                notes.append("posterior mass still at the design-box wall after two enlargements")
+        def wall_share(chain) -> np.ndarray:
+            return np.mean((chain - box_lo < 0.02 * span) | (box_hi - chain < 0.02 * span), axis=0)
+
+        openable = (box_lo > z_lo + 1e-5) | (box_hi < z_hi - 1e-5)
+        top = float(np.max(surface.value(zs[inside])))
+        sample = dict(surface=surface, inflation=inflation, box=(box_lo, box_hi), feasible=feasible, top=top,
+                      start=centre + 0.01 * half * rng.normal(size=(walkers, dim)), max_steps=max_steps, rng=rng)
+        own = np.vstack(_posterior_of_draws([surface.coef], **sample).chains)
+        walled = (wall_share(own) > 0.02) & openable
+        if walled.any() and attempt < 2:
+            # along a resolved axis the surface's peak is past the wall: the box moves there; along
+            # another the box also grows
+            grow = walled & ~surface.resolved(inflation)
+            centre = np.where(walled, np.median(own, axis=0), centre)
+            half = np.where(grow, np.minimum(2.0 * half, 1.0), half)  # the box is clipped to the domain
+            notes.append(f"design box moved along {[coords.names[i] for i in np.where(walled)[0]]}"
+                         + (f", enlarged along {[coords.names[i] for i in np.where(grow)[0]]}" if grow.any() else ""))
+            continue
+        run = _posterior_of_draws(surface.draws(rng, SURFACE_DRAWS), progress=progress, **sample)
+        chain = np.vstack(run.chains)
+        refine = (wall_share(chain) > 0.02) & openable
+        if not refine.any() or attempt == 2:
+            if walled.any() or refine.any():
+                notes.append("posterior mass still at the design-box wall after the last design round")
             break
-        scale = np.where(grow, np.minimum(2.0 * scale, 1.0), scale)  # the box is clipped to the domain
-        notes.append(f"design box enlarged along {[coords.names[i] for i in np.where(grow)[0]]}")
+        notes.append(f"design refined: the surface's draws reach the box's wall along "
+                     f"{[coords.names[i] for i in np.where(refine)[0]]}")
 
-    # 4. the chain's peak moves to the realisations' mean optimum, and the chain is widened by
-    # that mean's error. The peak, not realisation 0's optimum: on a render noisy next to the data
-    # the surrogate through the design peaks off that profile optimum (soap_hg at 2k photons: by
-    # 0.02 in g, and the 95 % interval missed all five realisations' optima)
-    shift = _resolved_shift(centre - chain[int(np.argmax(chain_log_prob))], chain, mc_cov)
-    moved = chain + shift + _student_t_draws(rng, mc_cov / MC_REALISATIONS, MC_REALISATIONS - 1, len(chain))
-    unit = to_unit(moved)
-    # samples moved off the family (no phase function there: outside the prior's support) are dropped
-    kept_rows = ~np.isnan(unit[:, 0])
-    if kept_rows.mean() < 0.5:  # a chain pressed against the support's edge: clip rather than lose it
-        unit = to_unit(np.clip(moved, z_lo, z_hi))
-        kept_rows = ~np.isnan(unit[:, 0])
-        if not kept_rows.any():
-            unit, kept_rows = to_unit(chain), np.ones(len(chain), dtype=bool)
-    if not kept_rows.all():
-        notes.append(f"{1 - kept_rows.mean():.1%} of the samples moved off the family by step 4 were dropped")
-    chain = np.clip(unit[kept_rows], 1e-9, 1 - 1e-9)
-    forward_model_sigma = {n: float(v) for n, v in zip(coords.names, mc_sigma)}
-    notes.append(f"forward-model error of one render's optimum (sampler's coordinates), from {MC_REALISATIONS} "
-                 "realisations: " + ", ".join(f"{n} {v:.2g}" for n, v in forward_model_sigma.items())
-                 + f"; the chain is centred on their mean (shift {', '.join(f'{v:+.2g}' for v in shift)}) "
-                 f"and widened by its error (Student t, {MC_REALISATIONS - 1} degrees of freedom)")
+    centres = np.array(run.centres)
+    centres = np.array(centres)
+    forward_model_sigma = {n: float(v) for n, v in zip(coords.names, np.std(centres, axis=0, ddof=1))}
+    notes.append(f"surface: a quadratic through {surface.points} renders of independent seeds (residual sd "
+                 f"{surface.residual_sd:.3g} in log L; one render's noise at the optimum {noise:.3g}); the "
+                 f"posterior is averaged over {SURFACE_DRAWS} draws of its coefficients, whose means scatter by "
+                 + ", ".join(f"{n} {v:.2g}" for n, v in forward_model_sigma.items()))
+    unit = np.clip(to_unit(chain), 1e-9, 1 - 1e-9)
 
-    values = np.array([family.from_unit(x) for x in chain])
+    values = np.array([family.from_unit(x) for x in unit])
     derived = {name: values[:, i] for i, name in enumerate(family.names)}
     phases = [family.phase(v) for v in values]
     derived["mean_cosine"] = np.array([p.mean_cosine for p in phases])
@@ -620,9 +765,10 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
         lo, hi = np.percentile(a, [50 - level / 2, 50 + level / 2])
         return [float(lo), float(hi)]
 
-    median_x = np.median(chain, axis=0)
+    median_z = np.median(chain, axis=0)
+    median_x = to_unit(median_z) if feasible(median_z)[0] else np.median(unit, axis=0)
     like, _ = model.score(family.from_unit(median_x), 4 * photons, settings.seed + 2000, weighted=False)
-    tau = sampler.get_autocorr_time(tol=0)
+    tau = run.tau
     n_keep = min(len(chain), 2000)
     pick = rng.choice(len(chain), size=n_keep, replace=False) if len(chain) > n_keep else slice(None)
     return Posterior(
@@ -632,10 +778,10 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
         interval95={k: central(v, 95) for k, v in derived.items()},
         samples={k: v[pick].tolist() for k, v in derived.items()},
         tau=[float(t) for t in tau],
-        acceptance=float(np.mean(sampler.acceptance_fraction)),
-        effective_samples=float(walkers * steps / max(float(np.max(tau)), 1.0)),
-        converged=bool(converged), design_renders=model.renders,
-        surrogate_log_likelihood=float(surrogate((coords.from_unit(median_x[None, :]) - box_lo) / span)[0]),
+        acceptance=float(np.mean(run.acceptances)),
+        effective_samples=float(run.effective_samples),
+        converged=bool(run.converged), design_renders=model.renders,
+        surrogate_log_likelihood=float(surface.value(coords.from_unit(median_x[None, :]))[0]),
         verified_log_likelihood=float(like.log_likelihood),
         seconds=time.perf_counter() - started, notes=notes, forward_model_sigma=forward_model_sigma,
         noise_inflation=float(inflation),

@@ -112,14 +112,15 @@ def fit_photo(measurement, names: list[str], *, fit_medium: bool = False, photon
         fit = FitResult(**{k: winner[k] for k in FitResult.__dataclass_fields__})
 
         def posterior_progress(info):
-            step = info.get("nfev", info.get("steps", ""))
-            emit({"stage": "posterior", **info, "message": f"posterior {info['stage']} {step}"})
+            step = info.get("nfev", info.get("draw", ""))
+            of = f" of {info['of']}" if "of" in info else ""
+            emit({"stage": "posterior", **info, "message": f"posterior {info['stage']} {step}{of}"})
 
         fam = family(fit.family, fit_medium=fit_medium)
         post = sample_posterior(measurement, fam, fit, settings, progress=posterior_progress)
         median_phase = fam.phase([post.median[n] for n in fam.names])
         # the posterior's median is the estimate, the optimiser's optimum is kept beside it: the
-        # posterior polishes the optimum in several render realisations with 16x the photons
+        # posterior's surface is fitted to renders of independent seeds with 16x the photons
         # (fitting.posterior), so its median is the better-founded and the intervals centre on it
         report.best["optimum"] = {k: report.best[k] for k in ("phase", "mean_cosine", "D_C", "C2", "parameters")}
         report.best.update(estimate="posterior median", phase=median_phase.to_spec(),

@@ -103,7 +103,8 @@ def test_posterior_reports_intervals_and_chain_diagnostics(posterior_fit):
         lo68, hi68 = best["interval68"][key]
         assert lo95 <= lo68 <= post["median"][key] <= hi68 <= hi95
     assert post["median"]["mean_cosine"] == pytest.approx(post["median"]["g"])  # HG: C-bar = g
-    assert all(np.isfinite(post["tau"])) and 0.1 < post["acceptance"] < 0.9
+    # acceptance: of a chain's moves, or of an exactly sampled draw's rejection (up to 1)
+    assert all(np.isfinite(post["tau"])) and 0.1 < post["acceptance"] <= 1.0
     assert post["effective_samples"] > 50
     assert np.isfinite(post["verified_log_likelihood"])
 

@@ -60,9 +60,7 @@ def test_a_parameter_the_glow_does_not_constrain_has_a_posterior_as_wide_as_its_
     # aligned in the unit box (in the appearance coordinates the flat line would cross C-bar), so
     # the posterior samples there (fitting.posterior, step 1); g_b's axis curvature is zero, the
     # design box spans its range, and the 95 % interval is as wide as the prior's: measured
-    # [-0.93, -0.02] of [-0.95, 0] (a uniform prior's central 95 %: [-0.93, -0.02]). Step 4 does
-    # not move the chain along the flat axis, where the realisations' optima are arbitrary (before
-    # SHIFT_SPREAD_RATIO: a shift of +0.33 towards the bound, and [-0.60, 0.00]); g stays at its
+    # [-0.93, -0.02] of [-0.95, 0] (a uniform prior's central 95 %: [-0.93, -0.02]); g stays at its
     # width (2 x 1.96 x 0.003 = 0.012)
     fam = family("hg+hg")
 
@@ -92,17 +90,6 @@ def test_misalignment_is_zero_for_an_axis_aligned_curvature_and_grows_with_corre
     # precision, 12 per unit range, bounds it): log(H_ii (H^-1)_ii) ~ log(1e5 n_i^2 n_j^2 / 12) each
     assert _misalignment(ridge) > 2 * 5.0
     assert _misalignment(np.array([[1e4, 3e3], [3e3, 1e4]])) > _misalignment(np.array([[1e4, 1e3], [1e3, 1e4]]))
-
-
-def test_the_chain_is_not_moved_along_a_direction_much_wider_than_the_forward_model_error(rng):
-    from fitting.posterior import SHIFT_SPREAD_RATIO, _resolved_shift
-
-    # axis 0 resolved (spread 0.001, error 0.001), axis 1 flat (spread 0.26, error 0.03)
-    chain = rng.normal(size=(5000, 2)) * [0.001, 0.26]
-    mc_cov = np.diag([0.001, 0.03]) ** 2
-    assert 0.26 > SHIFT_SPREAD_RATIO * 0.03
-    shift = _resolved_shift(np.array([0.0015, 0.5]), chain, mc_cov)
-    np.testing.assert_allclose(shift, [0.0015, 0.0], atol=2e-5)  # the eigenbasis is the axes to sampling error
 
 
 def test_a_one_parameter_family_is_sampled_in_its_own_coordinate_whatever_the_rounding():

@@ -1,7 +1,8 @@
-"""The posterior's forward-model error (``fitting.posterior`` step 4): its pieces, and the real scatter."""
+"""The posterior's forward-model error (``fitting.posterior`` steps 2-3): its pieces, and the real scatter."""
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -10,7 +11,7 @@ from scipy import stats
 
 from acquisition.load import load_measurement
 from fitting.optimise import FitSettings, ForwardModel, fit_family
-from fitting.posterior import DESIGN_PHOTONS_FACTOR, Posterior, _forward_model_error, _student_t_draws, sample_posterior
+from fitting.posterior import Posterior, _student_t_draws, sample_posterior
 from renderer.phase.families import family
 from tests.chi2 import chi2_pvalue
 
@@ -33,41 +34,22 @@ def test_student_t_draws_have_the_scale_matrix_times_dof_over_dof_minus_two():
     np.testing.assert_allclose(np.cov(draws, rowvar=False), cov * 8 / 6, rtol=0.05, atol=0.02)
 
 
-def test_forward_model_error_is_the_mean_and_scatter_of_the_realisations():
-    optima = np.array([[0.0, 0.0], [0.02, -0.01], [0.04, 0.01], [0.02, 0.0]])
-    centre, cov = _forward_model_error(optima)
-    np.testing.assert_allclose(centre, [0.02, 0.0])
-    np.testing.assert_allclose(cov, np.cov(optima, rowvar=False))
-
-
 @pytest.mark.slow
-def test_posterior_forward_model_error_matches_the_scatter_of_independent_renders():
-    # one render's optimum moves with its noise realisation; the posterior's estimate of that
-    # scatter (local runs in 5 realisations) is checked against a second estimator: the vertex of a
-    # least-squares parabola through a 9-point profile (+-0.02 in g), in 6 further seeds (13 points
-    # in 8 seeds until session 21: 50 more renders for a check whose bounds are a factor of 4)
+def test_posterior_forward_model_error_matches_the_scatter_of_independent_posteriors():
+    # the posterior's centre moves with its design's render noise; its estimate of that error (the
+    # scatter of the posterior means of the surface's draws, step 3) is checked against a second
+    # estimator: the scatter of the medians of 5 posteriors of one fit whose designs have other seeds.
+    # Two standard deviations, one from 5 medians: their ratio is within [1/3, 3] ~99 % of the time
+    # (chi-square with 4 degrees of freedom)
     measurement = load_measurement(SAMPLES / "soap_hg.dng")
     settings = FitSettings(photons=8_000, global_evaluations=6, local_evaluations=6)
     fit = fit_family(measurement, family("hg"), settings)
-    post = sample_posterior(measurement, family("hg"), fit, settings, max_steps=2_000)
-    assert Posterior.from_json(post.to_json()) == post  # the result type's JSON round trip
-    model = ForwardModel(measurement, family("hg"))
-    g0 = post.median["g"]
-    grid = g0 + np.linspace(-0.02, 0.02, 9)
-    vertices = []
-    for k in range(6):
-        ll = [model.score([g], DESIGN_PHOTONS_FACTOR * settings.photons, 500 + k)[0].log_likelihood for g in grid]
-        c = np.polyfit(grid - g0, ll, 2)
-        vertices.append(g0 - c[1] / (2 * c[0]))
-    empirical = float(np.std(vertices, ddof=1))
-    estimated = post.forward_model_sigma["g"] * 0.98  # unit box -> g (g in [0, 0.98]; one axis: always aligned)
-    # two standard deviations from 5 and 6 draws: their ratio is within [0.25, 4] ~98 % of the
-    # time (F distribution, 4 and 5 degrees of freedom); measured 0.0032 against 0.0039 with 8
-    # seeds of 13 points, 0.0030 against 0.0027 with 6 of 9 (49 s against 75-87 s). The
-    # budget and the profile's width matter: at 2k photons, with renders far noisier than the
-    # sample's data, a +-0.03 profile was all render noise (one vertex at -0.05) and a +-0.01
-    # one too narrow for the realisations' scatter
-    assert 0.25 < estimated / empirical < 4.0, (estimated, empirical)
+    posts = [sample_posterior(measurement, family("hg"), fit, replace(settings, seed=settings.seed + 10 * k),
+                              max_steps=2_000, seed=k) for k in range(5)]
+    assert Posterior.from_json(posts[0].to_json()) == posts[0]  # the result type's JSON round trip
+    empirical = float(np.std([p.median["g"] for p in posts], ddof=1))
+    estimated = float(np.median([p.forward_model_sigma["g"] for p in posts])) * 0.98  # unit box -> g
+    assert 1 / 3 < estimated / empirical < 3.0, (estimated, empirical)
 
 
 def test_profile_polish_finds_the_maximum_of_a_skewed_stepped_function():
@@ -113,8 +95,6 @@ def test_the_posterior_divides_the_log_likelihood_by_a_measured_residual_correla
     # sums 13/8 and 65/32 of the stated variance at 2x2 and 4x4; measured 1.79 and 2.14). The render
     # must not be much noisier than the data: at 60k photons its block variance, subtracted,
     # swamped the estimate (clean ratios 0.38 +- 0.41 and 0.16 +- 0.84)
-    from dataclasses import replace
-
     from scipy import ndimage
 
     from fitting.posterior import _optimum_and_correlation
@@ -144,14 +124,16 @@ def test_profile_polish_climbs_to_a_maximum_far_from_its_start():
     assert abs(found[1] - 0.86) < 0.01 and abs(found[0] - 0.4) < 0.002, found
 
 
-def test_the_intervals_cover_the_noise_free_optimum_when_each_realisation_moves_it(monkeypatch):
+def test_the_intervals_cover_the_noise_free_optimum_when_each_render_moves_it(monkeypatch):
     # a stand-in for the renders: each seed's log-likelihood is the data's (sd 0.003 in g) about an
     # optimum moved by that render's noise (sd 0.02, 7x the data's width; soap_mix's forward-model
-    # error is 4-10x its chain's width), so the intervals are mostly the forward model's error.
-    # Over 10 posteriors the 95 % interval must cover the noise-free optimum in at least 8 (binomial:
-    # P(<= 7 | 0.95) = 1.2 %); without step 4's widening 5 of 10 covered. The reported error of one
-    # realisation's optimum must be the stand-in's (the scatter of 5 realisations' optima: a factor of 2
-    # covers ~98 % of its spread)
+    # error is 4-10x its chain's width), so one render's surface is off by far more than the data's
+    # precision. The design's renders have independent seeds, and the posterior is averaged over the
+    # surface's error (steps 2-3). Over 10 posteriors the 95 % interval must cover the noise-free
+    # optimum in at least 8 (binomial: P(<= 7 | 0.95) = 1.2 %), and the reported scatter of the
+    # posterior's centre over the surface's draws must be that of the 10 posteriors' medians (their
+    # only error here: the data's part is the same in each): within a factor of 2 (10 medians: their
+    # sd is known to ~25 %)
     import fitting.optimise as optimise
     from fitting.likelihood import LikelihoodResult
     from fitting.optimise import _result
@@ -167,7 +149,7 @@ def test_the_intervals_cover_the_noise_free_optimum_when_each_realisation_moves_
 
     monkeypatch.setattr(optimise.ForwardModel, "score", score)
     measurement = load_measurement(SAMPLES / "soap_hg.png")
-    covered, sigmas = 0, []
+    covered, sigmas, medians = 0, [], []
     for trial in range(10):
         fit = _result(fam, fam.to_unit([0.5]), True, {}, 0, 0.0)
         post = sample_posterior(measurement, fam, fit, FitSettings(photons=1_000, seed=100 + trial), max_steps=4_000,
@@ -175,5 +157,34 @@ def test_the_intervals_cover_the_noise_free_optimum_when_each_realisation_moves_
         lo, hi = post.interval95["g"]
         covered += lo <= 0.5 <= hi
         sigmas.append(post.forward_model_sigma["g"] * 0.98)  # unit box -> g
-    assert covered >= 8, (covered, sigmas)
-    assert 0.5 * 0.02 < np.median(sigmas) < 2.0 * 0.02, sigmas
+        medians.append(post.median["g"])
+    assert covered >= 8, (covered, sigmas, medians)
+    assert 0.5 < np.median(sigmas) / np.std(medians, ddof=1) < 2.0, (sigmas, medians)
+
+
+def test_the_surfaces_coefficient_covariance_matches_their_scatter_over_noise_realisations():
+    # step 2's regression: a full quadratic in two coordinates through 24 Latin-hypercube points whose
+    # noise grows away from the peak (as the renders' does: soap_mix 40-50 in log L at the truth,
+    # 120-200 off it). The sandwich (HC2) covariance, averaged over 400 realisations of the noise, must
+    # match the coefficients' scatter over them: within 25 % on the diagonal (400 draws: the scatter's
+    # variance is itself known to ~7 %). Measured 0.85-1.08; HC3 gave 1.39-1.90 (too wide intervals)
+    from scipy.stats import qmc
+
+    from fitting.posterior import _fit_surface
+
+    rng = np.random.default_rng(11)
+    lo, hi = np.array([0.2, 0.4]), np.array([0.6, 0.6])
+    points = lo + (hi - lo) * qmc.LatinHypercube(d=2, seed=3).random(24)
+    s = (points - 0.5 * (lo + hi)) / (0.5 * (hi - lo))
+    truth = 100.0 - 300.0 * s[:, 0] ** 2 - 80.0 * s[:, 1] ** 2 + 60.0 * s[:, 0] * s[:, 1] + 20.0 * s[:, 0]
+    sd = 40.0 + 120.0 * np.hypot(*s.T)
+    coefs, covs = [], []
+    for _ in range(400):
+        surface = _fit_surface(points, truth + sd * rng.normal(size=len(sd)), lo, hi)
+        coefs.append(surface.coef)
+        covs.append(surface.coef_cov)
+    empirical = np.var(coefs, axis=0, ddof=1)
+    estimated = np.diag(np.mean(covs, axis=0))
+    np.testing.assert_allclose(np.mean(coefs, axis=0), [100.0, 20.0, 0.0, -300.0, 60.0, -80.0],
+                               atol=4 * np.sqrt(empirical.max() / 400))
+    assert np.all((estimated / empirical > 0.8) & (estimated / empirical < 1.25)), estimated / empirical
