@@ -64,7 +64,8 @@ error (an emulator of the family's log-likelihood around the optimum):
    surface's own posterior (its least-squares coefficients) reaches a wall of
    the box, the box moves there and, along an axis the surface does not resolve
    (``_Surface.resolved``), doubles; where only the draws reach it, the next
-   round adds renders to the same box; three rounds at most. (Growing an axis
+   round adds renders to the same box; where the quadratic misfits its box (``LACK_OF_FIT_RATIO``),
+   the box is halved; ``DESIGN_ROUNDS`` rounds at most. (Growing an axis
    the surface resolves took the quadratic past its reach: soap_mix's sharp
    medium axes doubled twice and the residual sd rose from 294 to 5,394.)
    The scatter of the draws' posterior means is reported as the forward model's
@@ -379,6 +380,9 @@ def _sampling_coordinates(family: Family, x0, hessian_unit) -> tuple[_Coordinate
 #: Renders of each design round per coefficient of the full quadratic ((d + 1)(d + 2) / 2).
 DESIGN_COEFFICIENT_FACTOR = 4
 
+#: Design rounds at most (step 3: the box halved, moved or grown, or refined, between them).
+DESIGN_ROUNDS = 4
+
 #: Renders at the fit's optimum on fresh seeds, for the noise of one render's log-likelihood.
 NOISE_RENDERS = 8
 
@@ -392,6 +396,12 @@ BOX_NOISE_DROPS = 8.0
 BOX_FIRST_STEP = 0.02
 BOX_MIN_STEP = 5e-4
 BOX_MAX_STEP = 0.16
+
+#: A surface whose residual sd exceeds this many times one render's noise at the optimum misfits its box:
+#: the next round halves the box. Measured ratios: 1.2 (soap ``hg:0.5``), 4.6 (soap_mix ``hg+hg`` with its
+#: medium, whose noise grows off the peak to 120-200), 9.7 (the wax ``0.9*vmf:25+0.1*hg:-0.3`` truth, whose
+#: 95 % intervals then missed C-bar and D_C: [0.8188, 0.8315] for 0.834, [2.452, 2.549] for 2.776).
+LACK_OF_FIT_RATIO = 6.0
 
 #: Draws of the surface's coefficients (their posterior: the regression's Student t), each sampled
 #: by its own chain; and the samples kept of each.
@@ -467,6 +477,9 @@ def _fit_surface(points, values, box_lo, box_hi) -> _Surface:
     features = _quadratic_features((np.asarray(points) - mid) / half)
     values = np.asarray(values, dtype=float)
     n, p = features.shape
+    if n < p + 2:
+        raise ValueError(f"the posterior's design box holds {n} renders with a phase function of the family, "
+                         f"too few for a quadratic's {p} coefficients and its error")
     coef, *_ = np.linalg.lstsq(features, values, rcond=None)
     residuals = values - features @ coef
     bread = np.linalg.pinv(features.T @ features)
@@ -695,16 +708,21 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
     n_design = DESIGN_COEFFICIENT_FACTOR * (dim + 1) * (dim + 2) // 2
     walkers = 4 * dim + 8
     centre = z0
-    for attempt in range(3):
+    for attempt in range(DESIGN_ROUNDS):
         box_lo, box_hi = np.clip(centre - half, z_lo, z_hi), np.clip(centre + half, z_lo, z_hi)
         # every design render has its own seed: the noise of the points is independent, and the
         # regression's error is the renders' (a common seed's noise is one smooth field that moves
         # the whole surface's peak: the "realisations" of sessions 20-34, start-dependent on a valley)
-        for u in qmc.LatinHypercube(d=dim, seed=rng).random(n_design):
-            z = box_lo + u * (box_hi - box_lo)
-            if feasible(z)[0]:
-                design_z.append(z)
-                design_y.append(log_l_z(z, next(design_seeds)))
+        added = 0
+        for _ in range(4):  # a box partly off the family (C-bar < 0) gets more hypercubes, up to 4
+            for u in qmc.LatinHypercube(d=dim, seed=rng).random(n_design):
+                z = box_lo + u * (box_hi - box_lo)
+                if feasible(z)[0] and added < n_design:
+                    design_z.append(z)
+                    design_y.append(log_l_z(z, next(design_seeds)))
+                    added += 1
+            if added >= n_design:
+                break
         zs, ys = np.array(design_z), np.array(design_y)
         inside = np.all((zs >= box_lo - 1e-12) & (zs <= box_hi + 1e-12), axis=1) & (ys > -1e299)
         surface = _fit_surface(zs[inside], ys[inside], box_lo, box_hi)
@@ -725,8 +743,17 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
         sample = dict(surface=surface, inflation=inflation, box=(box_lo, box_hi), feasible=feasible, top=top,
                       start=centre + 0.01 * half * rng.normal(size=(walkers, dim)), max_steps=max_steps, rng=rng)
         own = np.vstack(_posterior_of_draws([surface.coef], **sample).chains)
+        # (a misfit below one unit of log-posterior, ``inflation`` in log L, does not count: a noise-free
+        # stand-in's surface halved its box to nothing)
+        if surface.residual_sd > LACK_OF_FIT_RATIO * max(noise, inflation) and attempt < DESIGN_ROUNDS - 1:
+            # the quadratic misfits its box (a sharp lobe's skewed log-likelihood): a box half as wide
+            # about the surface's posterior, where a quadratic reaches
+            centre, half = np.median(own, axis=0), 0.5 * half
+            notes.append(f"design box halved: the surface's residual sd {surface.residual_sd:.3g} is over "
+                         f"{LACK_OF_FIT_RATIO:g}x the renders' noise {noise:.3g}")
+            continue
         walled = (wall_share(own) > 0.02) & openable
-        if walled.any() and attempt < 2:
+        if walled.any() and attempt < DESIGN_ROUNDS - 1:
             # along a resolved axis the surface's peak is past the wall: the box moves there; along
             # another the box also grows
             grow = walled & ~surface.resolved(inflation)
@@ -738,7 +765,7 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
         run = _posterior_of_draws(surface.draws(rng, SURFACE_DRAWS), progress=progress, **sample)
         chain = np.vstack(run.chains)
         refine = (wall_share(chain) > 0.02) & openable
-        if not refine.any() or attempt == 2:
+        if not refine.any() or attempt == DESIGN_ROUNDS - 1:
             if walled.any() or refine.any():
                 notes.append("posterior mass still at the design-box wall after the last design round")
             break
