@@ -1166,7 +1166,8 @@ def response_surface_polish(model: ForwardModel, start, photons: int, seed: int,
 
 def surface_design_points(dim: int) -> int:
     """Renders of a Latin-hypercube design for a surface over ``dim`` parameters: ``8 d + 4``, 2.3x
-    a full quadratic's coefficients for three (the response-surface polish, the posterior's surrogate)."""
+    a full quadratic's coefficients for three (the response-surface polish; the posterior's design is
+    ``fitting.posterior.DESIGN_COEFFICIENT_FACTOR`` x the coefficients)."""
     return 8 * dim + 4
 
 
