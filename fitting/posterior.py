@@ -86,6 +86,7 @@ surface is flat and its draws tilt either way
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import time
@@ -200,30 +201,26 @@ class Posterior:
 
 
 def _optimum_and_correlation(model: ForwardModel, values, photons: int, seed: int):
-    """(log-likelihood, ResidualCorrelation) of a render at ``values`` (step 1).
-
-    The log-likelihood is the design render's (same photons and seed). The residuals are those
-    of a fresh render with ``CORRELATION_PHOTONS_FACTOR`` x the photons, with its profiled scale
-    and entry shift, compared over blocks with the data's
-    variance, net of the render's own block-sum variance from its batches
-    (``fitting.likelihood.residual_correlation``). Posterised input: no inflation.
-    """
-    like, _ = model.score(values, photons, seed)
+    """(log-likelihood, ResidualCorrelation) at ``values`` (step 1), from one render with
+    ``CORRELATION_PHOTONS_FACTOR`` x ``photons`` on a new seed, unweighted: its residuals, with its
+    profiled scale and entry shift, are compared over blocks with the data's variance, net of the
+    render's own block-sum variance from its batches (``fitting.likelihood.residual_correlation``; the
+    more photons, the less noise that subtraction adds). Posterised input: the design render's
+    log-likelihood and no inflation."""
     m = model.measurement
-    if m.kind != "raw" or not like.log_likelihood > -1e299:
+    if m.kind != "raw":
+        like, _ = model.score(values, photons, seed)
         return like.log_likelihood, ResidualCorrelation(1.0, {}, {}, {})
-    design_log_l = like.log_likelihood
-    # the residuals from a render with CORRELATION_PHOTONS_FACTOR x the photons (a new seed): the
-    # render's block-sum variance is subtracted, and the less of it there is, the less noise that adds
     like, render = model.score(values, CORRELATION_PHOTONS_FACTOR * photons, seed + 3001, weighted=False)
+    if not like.log_likelihood > -1e299:
+        return like.log_likelihood, ResidualCorrelation(1.0, {}, {}, {})
     image, _ = m.cells_from_render(render.radiance)
     batches = m.batch_cells(render.batch_radiance)
     dx, dy = like.nuisance[-2:] if len(like.nuisance) >= 3 else (0.0, 0.0)
     if dx or dy:
         image = bilinear_shift(image, dx, dy)
         batches = np.array([bilinear_shift(b, dx, dy) for b in batches])
-    correlation = residual_correlation(m.signal, m.variance, m.valid, image, like.scale, batches)
-    return design_log_l, correlation
+    return like.log_likelihood, residual_correlation(m.signal, m.variance, m.valid, image, like.scale, batches)
 
 
 @dataclass(frozen=True)
@@ -290,7 +287,7 @@ PRIOR_PRECISION = 12.0
 
 
 def _unit_hessian(log_l, x0, f0: float, delta: float):
-    """(H, probe points, their values): minus the log-likelihood's Hessian at ``x0`` (unit box).
+    """Minus the log-likelihood's Hessian at ``x0`` (unit box).
 
     Central second differences along the axes (a side without a phase function mirrors the
     other), one-sided mixed differences ``f(x + a e_i + b e_j)`` off the diagonal (a pair whose
@@ -298,14 +295,12 @@ def _unit_hessian(log_l, x0, f0: float, delta: float):
     """
     dim = len(x0)
     hess = np.zeros((dim, dim))
-    points, values, side, f_side = [], [], np.empty(dim), np.empty(dim)
+    side, f_side = np.empty(dim), np.empty(dim)
     for i in range(dim):
         step = np.zeros(dim)
         step[i] = delta
         lo, hi = np.clip(x0 - step, 1e-6, 1 - 1e-6), np.clip(x0 + step, 1e-6, 1 - 1e-6)
         fl, fh = log_l(lo), log_l(hi)
-        points += [lo, hi]
-        values += [fl, fh]
         side[i], f_side[i] = (hi[i] - x0[i], fh) if fh > -1e299 else (lo[i] - x0[i], fl)
         fl, fh = (fh if fl <= -1e299 else fl), (fl if fh <= -1e299 else fh)
         hess[i, i] = -(fl + fh - 2.0 * f0) / delta**2
@@ -315,11 +310,9 @@ def _unit_hessian(log_l, x0, f0: float, delta: float):
             corner[i] += side[i]
             corner[j] += side[j]
             f = log_l(corner)
-            points.append(corner)
-            values.append(f)
             if f > -1e299 and side[i] and side[j] and f_side[i] > -1e299 and f_side[j] > -1e299:
                 hess[i, j] = hess[j, i] = -(f - f_side[i] - f_side[j] + f0) / (side[i] * side[j])
-    return hess, points, values
+    return hess
 
 
 def _regularised(hessian) -> np.ndarray:
@@ -490,15 +483,14 @@ def _fit_surface(points, values, box_lo, box_hi) -> _Surface:
                     float(np.sqrt(residuals @ residuals / max(n - p, 1))), n)
 
 
-def _axial_half_widths(log_l_z, z0, f0: float, target: float, lo, hi) -> tuple[np.ndarray, int]:
+def _axial_half_widths(log_l_z, z0, f0: float, target: float, lo, hi) -> np.ndarray:
     """Per axis of the sampler's coordinates, the half-width over which the log-likelihood drops about
     ``target`` from ``f0`` at ``z0`` (one seed: common random numbers): from ``BOX_FIRST_STEP``,
     doubling while it drops less (up to ``BOX_MAX_STEP``); where the first stencil drops more than 4x,
     the width of a parabola through it that drops ``target`` (at least ``BOX_MIN_STEP``); the end of a
-    stencil outside the family does not count. (half-widths, renders)."""
+    stencil outside the family does not count."""
     dim = len(z0)
     half = np.full(dim, BOX_FIRST_STEP)
-    renders = 0
     for i in range(dim):
         while True:
             ends = []
@@ -506,7 +498,6 @@ def _axial_half_widths(log_l_z, z0, f0: float, target: float, lo, hi) -> tuple[n
                 z = np.array(z0, dtype=float)
                 z[i] = np.clip(z[i] + sign * half[i], lo[i], hi[i])
                 value = log_l_z(z)
-                renders += 1
                 if value > -1e299:
                     ends.append(value)
             drop = f0 - float(np.mean(ends)) if ends else math.inf
@@ -518,7 +509,7 @@ def _axial_half_widths(log_l_z, z0, f0: float, target: float, lo, hi) -> tuple[n
                 break
             else:
                 break
-    return half, renders
+    return half
 
 
 #: A draw of the surface whose curvature is negative definite is sampled exactly, by rejection from
@@ -539,18 +530,18 @@ def _gaussian_draw(surface: _Surface, coef, inflation: float, box_lo, box_hi, fe
     if not np.all(vals > 0.0):
         return None
     mean = np.linalg.solve(-2.0 * quad, gradient)
-    kept, tried = [], 0
-    while sum(len(k) for k in kept) < SAMPLES_PER_DRAW:
+    kept, accepted, tried = [], 0, 0
+    while accepted < SAMPLES_PER_DRAW:
         batch = 4 * SAMPLES_PER_DRAW
         scaled = mean + (rng.normal(size=(batch, dim)) / np.sqrt(vals)) @ vecs.T
         z = surface.mid + surface.half * scaled
         ok = np.all((z > box_lo) & (z < box_hi), axis=1)
         ok[ok] = feasible(z[ok])
         kept.append(z[ok])
-        tried += batch
-        if sum(len(k) for k in kept) < GAUSSIAN_ACCEPTANCE * tried:
+        accepted, tried = accepted + int(ok.sum()), tried + batch
+        if accepted < GAUSSIAN_ACCEPTANCE * tried:
             return None
-    return np.vstack(kept)[:SAMPLES_PER_DRAW], sum(len(k) for k in kept) / tried
+    return np.vstack(kept)[:SAMPLES_PER_DRAW], accepted / tried
 
 
 def _sample_draw(log_prob, start, walkers: int, max_steps: int, rng, tau=None):
@@ -659,7 +650,7 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
     x0 = family.to_unit([fit.parameters[n] for n in family.names])
     notes = []
     rng = np.random.default_rng(seed)
-    design_seeds = iter(range(settings.seed + DESIGN_SEED_OFFSET, settings.seed + DESIGN_SEED_OFFSET + 10**6))
+    design_seeds = itertools.count(settings.seed + DESIGN_SEED_OFFSET)
 
     def log_l(unit, seed=settings.seed) -> float:
         values = family.from_unit(unit)
@@ -673,7 +664,7 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
     # 1. the sampler's coordinates: those the log-likelihood's curvature at the fit's optimum is
     # closest to axis-aligned in (the design box is axis-aligned and grows along axes)
     f_fit = log_l(x0)
-    hessian_unit, _, _ = _unit_hessian(log_l, x0, f_fit, CURVATURE_STEP)
+    hessian_unit = _unit_hessian(log_l, x0, f_fit, CURVATURE_STEP)
     coords, _ = _sampling_coordinates(family, x0, hessian_unit)
     to_unit, z_lo, z_hi = coords.to_unit, coords.lo, coords.hi
     if coords.kind != "unit box":
@@ -704,7 +695,7 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
     # 2. the design box: along each axis to where log L has dropped BOX_LOG_L_DROP, BOX_POSTERIOR_DROP in
     # log-posterior and BOX_NOISE_DROPS x the renders' noise; grown where the posterior reaches a wall
     target = max(BOX_LOG_L_DROP, BOX_POSTERIOR_DROP * inflation, BOX_NOISE_DROPS * noise)
-    half, _ = _axial_half_widths(log_l_z, z0, f_fit, target, z_lo, z_hi)
+    half = _axial_half_widths(log_l_z, z0, f_fit, target, z_lo, z_hi)
     n_design = DESIGN_COEFFICIENT_FACTOR * (dim + 1) * (dim + 2) // 2
     walkers = 4 * dim + 8
     centre = z0
