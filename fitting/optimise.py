@@ -1208,6 +1208,17 @@ def _quadratic_features(z) -> np.ndarray:
     return np.column_stack([np.ones(len(z)), *z.T, *(z[:, i] * z[:, j] for i in range(dim) for j in range(i, dim))])
 
 
+def _quadratic_matrix(coef, dim: int) -> np.ndarray:
+    """The symmetric Q of ``z^T Q z`` from coefficients on :func:`_quadratic_features`' columns."""
+    quad = np.zeros((dim, dim))
+    k = dim + 1
+    for i in range(dim):
+        for j in range(i, dim):
+            quad[i, j] = quad[j, i] = coef[k] if i == j else coef[k] / 2.0
+            k += 1
+    return quad
+
+
 def verify_fit(model: ForwardModel, result: FitResult, photons: int, seed: int,
                started: float | None = None) -> FitResult:
     """``result`` with its log-likelihood from a fresh render of ``photons`` photons (stage 4).

@@ -101,7 +101,7 @@ from acquisition.measurement import Measurement
 from renderer.phase.families import Family
 from fitting.entry_point import bilinear_shift
 from fitting.likelihood import ResidualCorrelation, residual_correlation
-from fitting.optimise import FitResult, FitSettings, ForwardModel, _quadratic_features
+from fitting.optimise import FitResult, FitSettings, ForwardModel, _quadratic_features, _quadratic_matrix
 
 __all__ = ["Posterior", "sample_posterior", "BOX_LOG_L_DROP", "BOX_POSTERIOR_DROP"]
 
@@ -427,15 +427,7 @@ class _Surface:
 
     def quadratic(self, coef=None) -> np.ndarray:
         """The quadratic term's matrix Q (``s^T Q s`` in the box's scaled coordinates s)."""
-        coef = self.coef if coef is None else coef
-        dim = len(self.mid)
-        quad = np.zeros((dim, dim))
-        k = dim + 1
-        for i in range(dim):
-            for j in range(i, dim):
-                quad[i, j] = quad[j, i] = coef[k] if i == j else coef[k] / 2.0
-                k += 1
-        return quad
+        return _quadratic_matrix(self.coef if coef is None else coef, len(self.mid))
 
     def resolved(self, inflation: float) -> np.ndarray:
         """Per axis, whether the posterior's marginal along it (of a Gaussian with the surface's curvature

@@ -188,3 +188,16 @@ def test_the_surfaces_coefficient_covariance_matches_their_scatter_over_noise_re
     np.testing.assert_allclose(np.mean(coefs, axis=0), [100.0, 20.0, 0.0, -300.0, 60.0, -80.0],
                                atol=4 * np.sqrt(empirical.max() / 400))
     assert np.all((estimated / empirical > 0.8) & (estimated / empirical < 1.25)), estimated / empirical
+
+
+def test_the_quadratic_matrix_reads_the_quadratic_features_coefficients():
+    # one layout in one place: z^T Q z from fitting.optimise._quadratic_matrix must be the quadratic part of
+    # the design matrix's columns (the posterior's exact draws and its box rule use Q)
+    from fitting.optimise import _quadratic_features, _quadratic_matrix
+
+    rng = np.random.default_rng(0)
+    z, coef = rng.normal(size=(7, 3)), rng.normal(size=10)
+    quad = _quadratic_matrix(coef, 3)
+    np.testing.assert_allclose(_quadratic_features(z) @ coef,
+                               coef[0] + z @ coef[1:4] + np.einsum("ni,ij,nj->n", z, quad, z), rtol=1e-12)
+    np.testing.assert_allclose(quad, quad.T)
