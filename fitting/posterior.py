@@ -95,6 +95,7 @@ from typing import Callable
 
 import emcee
 import numpy as np
+from scipy import stats
 from scipy.stats import qmc
 
 from acquisition.measurement import Measurement
@@ -396,6 +397,15 @@ BOX_MAX_STEP = 0.16
 #: 95 % intervals then missed C-bar and D_C: [0.8188, 0.8315] for 0.834, [2.452, 2.549] for 2.776).
 LACK_OF_FIT_RATIO = 6.0
 
+#: ... and a surface whose pure cubic terms (each axis's s_i^3, added to the quadratic: a skewed
+#: log-likelihood) are significant at this level (HC2 Wald test) and move the quadratic's peak by more than
+#: ``LACK_OF_FIT_SHIFT`` of the posterior's own sd (``_Surface.cubic_shift``) misfits its box too. The
+#: posterised soap sample's band log-likelihood (``hg:0.5``) over +-0.16 in g: residual sd 202, 2.4x the
+#: noise at the optimum (whose noise grows off the peak to ~200), a cubic of -1124 +- 403 (p 0.006) that
+#: moved the peak by 14 sd, and a 95 % interval [0.4441, 0.4883] that missed 0.5.
+LACK_OF_FIT_P = 0.05
+LACK_OF_FIT_SHIFT = 1.0
+
 #: Draws of the surface's coefficients (their posterior: the regression's Student t), each sampled
 #: by its own chain; and the samples kept of each.
 SURFACE_DRAWS = 40
@@ -420,6 +430,8 @@ class _Surface:
     dof: int
     residual_sd: float
     points: int
+    cubic_p: float = 1.0
+    cubic_slope_change: np.ndarray | None = None
 
     def value(self, z, coef=None) -> np.ndarray:
         z = np.atleast_2d(z)
@@ -428,6 +440,26 @@ class _Surface:
     def quadratic(self, coef=None) -> np.ndarray:
         """The quadratic term's matrix Q (``s^T Q s`` in the box's scaled coordinates s)."""
         return _quadratic_matrix(self.coef if coef is None else coef, len(self.mid))
+
+    def cubic_shift(self, inflation: float) -> float:
+        """How far the pure cubic terms move the quadratic's peak, in sd of the posterior's own Gaussian
+        (the surface's curvature divided by ``inflation``, regularised: ``_regularised``). A cubic c s^3 over
+        the box projects onto the slope (by 3/5 for a uniform design): the quadratic's slope differs from
+        the cubic fit's by ``cubic_slope_change`` = d, its peak by H^-1 d / inflation, H the posterior's
+        precision; that shift's Mahalanobis length is sqrt(d^T H^-1 d) / inflation."""
+        if self.cubic_slope_change is None:
+            return 0.0
+        precision = _regularised(-2.0 * self.quadratic() / inflation)
+        d = self.cubic_slope_change / inflation
+        return float(np.sqrt(d @ np.linalg.solve(precision, d)))
+
+    def misfits(self, noise: float, inflation: float) -> bool:
+        """Whether the quadratic misfits its box (step 3): a residual sd over ``LACK_OF_FIT_RATIO`` x the
+        renders' noise (at least one unit of log-posterior, ``inflation``: a noise-free stand-in's surface
+        halved its box to nothing), or significant cubic terms that move the peak (``LACK_OF_FIT_P``,
+        ``LACK_OF_FIT_SHIFT``)."""
+        return bool(self.residual_sd > LACK_OF_FIT_RATIO * max(noise, inflation)
+                    or (self.cubic_p < LACK_OF_FIT_P and self.cubic_shift(inflation) > LACK_OF_FIT_SHIFT))
 
     def resolved(self, inflation: float) -> np.ndarray:
         """Per axis, whether the posterior's marginal along it (of a Gaussian with the surface's curvature
@@ -444,6 +476,18 @@ class _Surface:
         return self.coef + _student_t_draws(rng, self.coef_cov, self.dof, n)
 
 
+def _least_squares_hc2(features, values):
+    """(coefficients, their HC2 covariance, residuals) of the least-squares fit of ``values`` on the
+    columns of ``features`` (:func:`_fit_surface`)."""
+    coef, *_ = np.linalg.lstsq(features, values, rcond=None)
+    residuals = values - features @ coef
+    bread = np.linalg.pinv(features.T @ features)
+    leverage = np.clip(np.einsum("ij,jk,ik->i", features, bread, features), 0.0, 1.0 - 1e-6)
+    meat = features.T @ (features * (residuals**2 / (1.0 - leverage))[:, None])
+    cov = bread @ meat @ bread
+    return coef, 0.5 * (cov + cov.T), residuals
+
+
 def _fit_surface(points, values, box_lo, box_hi) -> _Surface:
     """A full quadratic through ``values`` at ``points`` by least squares [Box1951]_, with the
     heteroscedasticity-consistent (HC2: squared residuals over 1 - leverage) covariance of its
@@ -453,26 +497,35 @@ def _fit_surface(points, values, box_lo, box_hi) -> _Surface:
     at 4 points per coefficient; HC2 is within 0.85-1.08 of it
     (``tests/test_posterior_forward_model_error.py``).
 
+    The lack of fit's test: the quadratic plus each axis's cube, whose cubic coefficients' Wald statistic
+    (their HC2 covariance) over the number of axes is referred to an F distribution (``cubic_p``); the
+    slope of the quadratic alone less the extended fit's is ``cubic_slope_change``
+    (:meth:`_Surface.cubic_shift`). Too few renders for the extended fit: no test (p 1).
+
     .. [Box1951] G. E. P. Box and K. B. Wilson, "On the experimental attainment of optimum conditions",
        *J. R. Stat. Soc. B* 13, 1-45 (1951).
     .. [MacKinnon1985] J. G. MacKinnon and H. White, "Some heteroskedasticity-consistent covariance
        matrix estimators with improved finite sample properties", *J. Econometrics* 29, 305-325 (1985).
     """
     mid, half = 0.5 * (box_lo + box_hi), 0.5 * (box_hi - box_lo)
-    features = _quadratic_features((np.asarray(points) - mid) / half)
+    scaled = (np.asarray(points) - mid) / half
+    features = _quadratic_features(scaled)
     values = np.asarray(values, dtype=float)
     n, p = features.shape
+    dim = scaled.shape[1]
     if n < p + 2:
         raise ValueError(f"the posterior's design box holds {n} renders with a phase function of the family, "
                          f"too few for a quadratic's {p} coefficients and its error")
-    coef, *_ = np.linalg.lstsq(features, values, rcond=None)
-    residuals = values - features @ coef
-    bread = np.linalg.pinv(features.T @ features)
-    leverage = np.clip(np.einsum("ij,jk,ik->i", features, bread, features), 0.0, 1.0 - 1e-6)
-    meat = features.T @ (features * (residuals**2 / (1.0 - leverage))[:, None])
-    cov = bread @ meat @ bread
-    return _Surface(mid, half, coef, 0.5 * (cov + cov.T), max(n - p, 1),
-                    float(np.sqrt(residuals @ residuals / max(n - p, 1))), n)
+    coef, cov, residuals = _least_squares_hc2(features, values)
+    cubic_p, slope_change = 1.0, None
+    if n >= p + dim + 2:
+        extended, extended_cov, _ = _least_squares_hc2(np.column_stack([features, scaled**3]), values)
+        cubic, cubic_cov = extended[p:], extended_cov[p:, p:]
+        wald = float(cubic @ np.linalg.pinv(cubic_cov) @ cubic)
+        cubic_p = float(stats.f.sf(wald / dim, dim, n - p - dim)) if np.isfinite(wald) else 0.0
+        slope_change = coef[1:dim + 1] - extended[1:dim + 1]
+    return _Surface(mid, half, coef, cov, max(n - p, 1), float(np.sqrt(residuals @ residuals / max(n - p, 1))), n,
+                    cubic_p, slope_change)
 
 
 def _axial_half_widths(log_l_z, z0, f0: float, target: float, lo, hi) -> np.ndarray:
@@ -726,14 +779,13 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
         sample = dict(surface=surface, inflation=inflation, box=(box_lo, box_hi), feasible=feasible, top=top,
                       start=centre + 0.01 * half * rng.normal(size=(walkers, dim)), max_steps=max_steps, rng=rng)
         own = np.vstack(_posterior_of_draws([surface.coef], **sample).chains)
-        # (a misfit below one unit of log-posterior, ``inflation`` in log L, does not count: a noise-free
-        # stand-in's surface halved its box to nothing)
-        if surface.residual_sd > LACK_OF_FIT_RATIO * max(noise, inflation) and attempt < DESIGN_ROUNDS - 1:
+        if surface.misfits(noise, inflation) and attempt < DESIGN_ROUNDS - 1:
             # the quadratic misfits its box (a sharp lobe's skewed log-likelihood): a box half as wide
             # about the surface's posterior, where a quadratic reaches
             centre, half = np.median(own, axis=0), 0.5 * half
-            notes.append(f"design box halved: the surface's residual sd {surface.residual_sd:.3g} is over "
-                         f"{LACK_OF_FIT_RATIO:g}x the renders' noise {noise:.3g}")
+            notes.append(f"design box halved: the surface's residual sd {surface.residual_sd:.3g} (the renders' "
+                         f"noise {noise:.3g}); its cubic terms (p {surface.cubic_p:.2g}) move its peak by "
+                         f"{surface.cubic_shift(inflation):.2g} sd")
             continue
         walled = (wall_share(own) > 0.02) & openable
         if walled.any() and attempt < DESIGN_ROUNDS - 1:
