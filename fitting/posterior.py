@@ -64,10 +64,12 @@ error (an emulator of the family's log-likelihood around the optimum):
    surface's own posterior (its least-squares coefficients) reaches a wall of
    the box, the box moves there and, along an axis the surface does not resolve
    (``_Surface.resolved``), doubles; where only the draws reach it, the next
-   round adds renders to the same box; where the quadratic misfits its box (``LACK_OF_FIT_RATIO``),
-   the box is halved; ``DESIGN_ROUNDS`` rounds at most. (Growing an axis
-   the surface resolves took the quadratic past its reach: soap_mix's sharp
-   medium axes doubled twice and the residual sd rose from 294 to 5,394.)
+   round adds renders to the same box; where the quadratic misfits its box
+   (``_Surface.misfits``: a residual sd over ``LACK_OF_FIT_RATIO`` x the noise,
+   or significant cubic terms), the box is halved; ``DESIGN_ROUNDS`` rounds at
+   most. (Growing an axis the surface resolves took the quadratic past its
+   reach: soap_mix's sharp medium axes doubled twice and the residual sd rose
+   from 294 to 5,394.)
    The scatter of the draws' posterior means is reported as the forward model's
    error of the posterior's centre (``Posterior.forward_model_sigma``);
 4. **derived quantities**: C-bar, D_C and C-bar^2 of every sample; 68 % and 95 %
@@ -398,12 +400,15 @@ BOX_MAX_STEP = 0.16
 LACK_OF_FIT_RATIO = 6.0
 
 #: ... and a surface whose pure cubic terms (each axis's s_i^3, added to the quadratic: a skewed
-#: log-likelihood) are significant at this level (HC2 Wald test) and move the quadratic's peak by more than
-#: ``LACK_OF_FIT_SHIFT`` of the posterior's own sd (``_Surface.cubic_shift``) misfits its box too. The
-#: posterised soap sample's band log-likelihood (``hg:0.5``) over +-0.16 in g: residual sd 202, 2.4x the
-#: noise at the optimum (whose noise grows off the peak to ~200), a cubic of -1124 +- 403 (p 0.006) that
-#: moved the peak by 14 sd, and a 95 % interval [0.4441, 0.4883] that missed 0.5.
-LACK_OF_FIT_P = 0.05
+#: log-likelihood) are significant at this level (HC3 Wald test, the conservative sandwich for a test at
+#: 4 renders per coefficient) and move the quadratic's peak by more than ``LACK_OF_FIT_SHIFT`` of the
+#: posterior's own sd (``_Surface.cubic_shift``; a noise-free stand-in's rounding is no misfit) misfits its
+#: box too. The posterised soap sample's band log-likelihood (``hg:0.5``) over +-0.16 in g: residual sd 202,
+#: 2.4x the noise at the optimum (the noise grows off the peak to ~200), a cubic of -1124 +- 541 (p 0.054)
+#: that moved the peak by 14 sd, and a 95 % interval [0.4441, 0.4883] that missed 0.5. On quadratic
+#: truths with the posterior's design and noise that grows 3x off the peak, the test fires on 2-8 % of
+#: noise realisations (``tests/test_posterior_lack_of_fit.py``; HC2 at 0.05: 6-14 %).
+LACK_OF_FIT_P = 0.1
 LACK_OF_FIT_SHIFT = 1.0
 
 #: Draws of the surface's coefficients (their posterior: the regression's Student t), each sampled
@@ -476,14 +481,15 @@ class _Surface:
         return self.coef + _student_t_draws(rng, self.coef_cov, self.dof, n)
 
 
-def _least_squares_hc2(features, values):
-    """(coefficients, their HC2 covariance, residuals) of the least-squares fit of ``values`` on the
-    columns of ``features`` (:func:`_fit_surface`)."""
+def _least_squares_hc(features, values, power: int = 1):
+    """(coefficients, their sandwich covariance, residuals) of the least-squares fit of ``values`` on the
+    columns of ``features``: HC2 (``power`` 1: squared residuals over 1 - leverage) or HC3 (2: over
+    (1 - leverage)^2) [MacKinnon1985]_ (:func:`_fit_surface`)."""
     coef, *_ = np.linalg.lstsq(features, values, rcond=None)
     residuals = values - features @ coef
     bread = np.linalg.pinv(features.T @ features)
     leverage = np.clip(np.einsum("ij,jk,ik->i", features, bread, features), 0.0, 1.0 - 1e-6)
-    meat = features.T @ (features * (residuals**2 / (1.0 - leverage))[:, None])
+    meat = features.T @ (features * (residuals**2 / (1.0 - leverage) ** power)[:, None])
     cov = bread @ meat @ bread
     return coef, 0.5 * (cov + cov.T), residuals
 
@@ -498,7 +504,7 @@ def _fit_surface(points, values, box_lo, box_hi) -> _Surface:
     (``tests/test_posterior_forward_model_error.py``).
 
     The lack of fit's test: the quadratic plus each axis's cube, whose cubic coefficients' Wald statistic
-    (their HC2 covariance) over the number of axes is referred to an F distribution (``cubic_p``); the
+    (their HC3 covariance) over the number of axes is referred to an F distribution (``cubic_p``); the
     slope of the quadratic alone less the extended fit's is ``cubic_slope_change``
     (:meth:`_Surface.cubic_shift`). Too few renders for the extended fit: no test (p 1).
 
@@ -516,10 +522,10 @@ def _fit_surface(points, values, box_lo, box_hi) -> _Surface:
     if n < p + 2:
         raise ValueError(f"the posterior's design box holds {n} renders with a phase function of the family, "
                          f"too few for a quadratic's {p} coefficients and its error")
-    coef, cov, residuals = _least_squares_hc2(features, values)
+    coef, cov, residuals = _least_squares_hc(features, values)
     cubic_p, slope_change = 1.0, None
     if n >= p + dim + 2:
-        extended, extended_cov, _ = _least_squares_hc2(np.column_stack([features, scaled**3]), values)
+        extended, extended_cov, _ = _least_squares_hc(np.column_stack([features, scaled**3]), values, power=2)
         cubic, cubic_cov = extended[p:], extended_cov[p:, p:]
         wald = float(cubic @ np.linalg.pinv(cubic_cov) @ cubic)
         cubic_p = float(stats.f.sf(wald / dim, dim, n - p - dim)) if np.isfinite(wald) else 0.0
