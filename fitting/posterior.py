@@ -376,6 +376,14 @@ def _sampling_coordinates(family: Family, x0, hessian_unit) -> tuple[_Coordinate
 #: Renders of each design round per coefficient of the full quadratic ((d + 1)(d + 2) / 2).
 DESIGN_COEFFICIENT_FACTOR = 4
 
+#: ... and at least this many: the lack-of-fit test (``LACK_OF_FIT_P``) needs them to see a skewed
+#: log-likelihood through the renders' noise. A stand-in for the posterised soap sample's band
+#: log-likelihood in g (a linex, quadratic at the peak with curvature 46,000 and cubic -97,000, the sd of its
+#: noise 80 x (1 + |g - 0.5| / 0.05)) from a fit at 0.4728: with 12 renders a round the 95 % interval covered
+#: the peak for 4 of 8 seeds (the test fired for 4), with 21 for 3 of 8, with 30 for 18 of 20 (81-141
+#: renders; ``tests/test_posterior_lack_of_fit.py``).
+DESIGN_MIN_RENDERS = 30
+
 #: Design rounds at most (step 3: the box halved, moved or grown, or refined, between them).
 DESIGN_ROUNDS = 4
 
@@ -747,7 +755,7 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
     # log-posterior and BOX_NOISE_DROPS x the renders' noise; grown where the posterior reaches a wall
     target = max(BOX_LOG_L_DROP, BOX_POSTERIOR_DROP * inflation, BOX_NOISE_DROPS * noise)
     half = _axial_half_widths(log_l_z, z0, f_fit, target, z_lo, z_hi)
-    n_design = DESIGN_COEFFICIENT_FACTOR * (dim + 1) * (dim + 2) // 2
+    n_design = max(DESIGN_COEFFICIENT_FACTOR * (dim + 1) * (dim + 2) // 2, DESIGN_MIN_RENDERS)
     walkers = 4 * dim + 8
     centre = z0
     for attempt in range(DESIGN_ROUNDS):
