@@ -250,9 +250,10 @@ def test_a_posterised_fit_lands_within_its_polishs_render_noise_and_its_posterio
     # of session 29 (ac5921b, the same seed: the renders are not bit-reproducible) gave 0.469, 0.031
     # off. About 0.015 low with a scatter of 0.01, so the tolerance is 0.04 (2.5 sd past the bias); a
     # posterised fit is less precise than a RAW one (README, How well it works), whose limit is 0.02;
-    # before (no smoothing, no polish) g 0.414-0.450. At full size the posterior (which averages 5
-    # realisations and widens by their scatter) must cover the truth: measured median 0.4910, 95 %
-    # [0.4560, 0.5238] from the 0.482 fit, 77 s.
+    # before (no smoothing, no polish) g 0.414-0.450. At full size the posterior must cover the truth:
+    # measured median 0.4911, 95 % [0.4821, 0.5042] from a 0.4728 fit, 81 renders, 98 s (session 36: the
+    # first box's quadratic misfits the skewed band log-likelihood and is halved; without the cubic
+    # lack-of-fit test [0.4441, 0.4883]).
     measurement = load_measurement(SAMPLES / "soap_hg.png")
     fit = fit_family(measurement, family("hg"), FitSettings())
     assert fit.status["polish"]["method"] == "parabolas"
