@@ -181,7 +181,10 @@ def test_the_posterior_of_the_two_lobe_soap_sample_covers_its_truth():
     # seed 3 [0.3465, 0.3551] / [1.5418, 1.5594] (miss both). The chain sits at its realisations'
     # optima, which agree with each other (C-bar spread 0.0033) but not with the truth, which scores
     # higher at 1.92M photons (seed 3's fit by 124): the realisations' scatter underestimates the
-    # forward model's error along this ridge. Issue 5's coverage fails here: this test fails until then
+    # forward model's error along this ridge. Session 36's posterior (one quadratic over renders of
+    # independent seeds, the cubic lack-of-fit test) from the seed-1 fit (0.3549 / 1.5545): C-bar [0.3582,
+    # 0.3755], D_C [1.4867, 1.5481], median D_C 1.5213; g_b and w cover, g [0.5674, 0.5988] just misses
+    # 0.6; 196 renders, 229 s, converged, with mass at the box's wall after the last round
     import json
 
     from fitting.posterior import sample_posterior
