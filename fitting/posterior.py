@@ -378,8 +378,8 @@ DESIGN_COEFFICIENT_FACTOR = 4
 
 #: ... and at least this many: the lack-of-fit test (``LACK_OF_FIT_P``) needs them to see a skewed
 #: log-likelihood through the renders' noise. A stand-in for the posterised soap sample's band
-#: log-likelihood in g (a linex, quadratic at the peak with curvature 46,000 and cubic -97,000, the sd of its
-#: noise 80 x (1 + |g - 0.5| / 0.05)) from a fit at 0.4728: with 12 renders a round the 95 % interval covered
+#: log-likelihood in g (a linex, -2 x 46,000 (e^(19 u) - 1 - 19 u) / 19^2 with u = g - 0.5, the sd of its
+#: noise 80 x (1 + |u| / 0.05)) from a fit at 0.4728: with 12 renders a round the 95 % interval covered
 #: the peak for 4 of 8 seeds (the test fired for 4), with 21 for 3 of 8, with 30 for 18 of 20 (81-141
 #: renders; ``tests/test_posterior_lack_of_fit.py``).
 DESIGN_MIN_RENDERS = 30
@@ -414,7 +414,7 @@ LACK_OF_FIT_RATIO = 6.0
 #: box too. The posterised soap sample's band log-likelihood (``hg:0.5``) over +-0.16 in g: residual sd 202,
 #: 2.4x the noise at the optimum (the noise grows off the peak to ~200), a cubic of -1124 +- 541 (p 0.054)
 #: that moved the peak by 14 sd, and a 95 % interval [0.4441, 0.4883] that missed 0.5. On quadratic
-#: truths with the posterior's design and noise that grows 3x off the peak, the test fires on 2-8 % of
+#: truths with the posterior's design and noise that grows 3x off the peak, the test fires on 2-11 % of
 #: noise realisations (``tests/test_posterior_lack_of_fit.py``; HC2 at 0.05: 6-14 %).
 LACK_OF_FIT_P = 0.1
 LACK_OF_FIT_SHIFT = 1.0
