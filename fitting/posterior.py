@@ -740,6 +740,8 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
     # the residuals' correlation (RAW) at the optimum, and the noise of one render's log-likelihood there
     z0 = coords.from_unit(x0)
     _, correlation = _optimum_and_correlation(model, family.from_unit(x0), photons, settings.seed)
+    if progress is not None:
+        progress({"stage": "design", "nfev": model.renders})
     inflation = correlation.inflation
     if inflation > 1.0:
         notes.append(f"residuals correlated beyond the noise model (block-sum excess "
