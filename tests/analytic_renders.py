@@ -54,3 +54,16 @@ class MeanCosineRidge(AnalyticRenders, ABC):
         """The noise-free log-likelihood at ``unit`` less the top's (<= 0)."""
         offset = self.model.family.appearance_from_unit(np.asarray(unit, dtype=float)) - self.TOP
         return -self.ACROSS * offset[0] ** 2 - self.ALONG * float(offset[1:] @ offset[1:])
+
+
+def patch_every_forward_model(monkeypatch, log_likelihood) -> None:
+    """Score every :class:`ForwardModel` (those a function builds itself, as ``sample_posterior`` does) by
+    ``log_likelihood(values, seed)`` of the natural parameter values, counting renders; no render is returned."""
+
+    def score(self, values, photons, seed, weighted=True):
+        value = float(log_likelihood(values, seed))
+        self.renders += 1
+        return LikelihoodResult(log_likelihood=value, scale=1.0, chi2=-2.0 * value, n_pixels=1000,
+                                nuisance=(0.0,)), None
+
+    monkeypatch.setattr(ForwardModel, "score", score)

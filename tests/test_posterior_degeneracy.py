@@ -14,6 +14,7 @@ from fitting.likelihood import LikelihoodResult
 from fitting.optimise import FitSettings, _result
 from fitting.posterior import sample_posterior
 from renderer.phase.families import family
+from tests.analytic_renders import patch_every_forward_model
 
 SAMPLES = Path(__file__).resolve().parents[1] / "samples"
 
@@ -144,14 +145,7 @@ def test_a_posterior_is_the_same_whatever_numpys_global_random_state(monkeypatch
     # emcee draws its moves from a copy of numpy's global random state unless it is given one, and
     # that state is seeded from the OS at import: the sampler is seeded from sample_posterior's seed
     fam = family("hg")
-
-    def score(self, values, photons, seed, weighted=True):
-        log_l = -0.5 * ((values[0] - 0.5) / 0.01) ** 2
-        self.renders += 1
-        return LikelihoodResult(log_likelihood=float(log_l), scale=1.0, chi2=float(-2 * log_l), n_pixels=1000,
-                                nuisance=(0.0,)), None
-
-    monkeypatch.setattr(optimise.ForwardModel, "score", score)
+    patch_every_forward_model(monkeypatch, lambda values, seed: -0.5 * ((values[0] - 0.5) / 0.01) ** 2)
     measurement = load_measurement(SAMPLES / "soap_hg.png")
     fit = _result(fam, fam.to_unit([0.5]), True, {}, 0, 0.0)
     posteriors = []

@@ -5,12 +5,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import fitting.optimise as optimise
 from acquisition.load import load_measurement
-from fitting.likelihood import LikelihoodResult
 from fitting.optimise import FitSettings, _result
 from fitting.posterior import SURFACE_DRAWS, sample_posterior
 from renderer.phase.families import family
+from tests.analytic_renders import patch_every_forward_model
 
 SAMPLES = Path(__file__).resolve().parents[1] / "samples"
 
@@ -20,13 +19,7 @@ def test_the_posteriors_progress_counts_every_design_render_and_every_draw(monke
     # 1, 2, 3, ... without a gap (before, the correlation render at the optimum was not reported: the CLI
     # showed "posterior design 3" then "5"), up to every render but the final verification, and the
     # sampling's events every draw of the surface once, in order
-    def score(self, values, photons, seed, weighted=True):
-        log_l = -0.5 * ((values[0] - 0.5) / 0.01) ** 2
-        self.renders += 1
-        return LikelihoodResult(log_likelihood=float(log_l), scale=1.0, chi2=float(-2 * log_l), n_pixels=1000,
-                                nuisance=(0.0,)), None
-
-    monkeypatch.setattr(optimise.ForwardModel, "score", score)
+    patch_every_forward_model(monkeypatch, lambda values, seed: -0.5 * ((values[0] - 0.5) / 0.01) ** 2)
     fam = family("hg")
     events = []
     fit = _result(fam, fam.to_unit([0.5]), True, {}, 0, 0.0)
