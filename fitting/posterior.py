@@ -454,17 +454,21 @@ class _Surface:
         """The quadratic term's matrix Q (``s^T Q s`` in the box's scaled coordinates s)."""
         return _quadratic_matrix(self.coef if coef is None else coef, len(self.mid))
 
+    def precision(self, inflation: float) -> np.ndarray:
+        """The precision of the posterior's own Gaussian in the box's scaled coordinates: the surface's
+        curvature divided by ``inflation``, negative eigenvalues clipped and the prior's precision added
+        (``_regularised``)."""
+        return _regularised(-2.0 * self.quadratic() / inflation)
+
     def cubic_shift(self, inflation: float) -> float:
         """How far the pure cubic terms move the quadratic's peak, in sd of the posterior's own Gaussian
-        (the surface's curvature divided by ``inflation``, regularised: ``_regularised``). A cubic c s^3 over
-        the box projects onto the slope (by 3/5 for a uniform design): the quadratic's slope differs from
-        the cubic fit's by ``cubic_slope_change`` = d, its peak by H^-1 d / inflation, H the posterior's
-        precision; that shift's Mahalanobis length is sqrt(d^T H^-1 d) / inflation."""
+        (:meth:`precision`). A cubic c s^3 over the box projects onto the slope (by 3/5 for a uniform
+        design): the quadratic's slope differs from the cubic fit's by ``cubic_slope_change`` = d, its
+        peak by H^-1 d / inflation, H the posterior's precision; that shift's Mahalanobis length is sqrt(d^T H^-1 d) / inflation."""
         if self.cubic_slope_change is None:
             return 0.0
-        precision = _regularised(-2.0 * self.quadratic() / inflation)
         d = self.cubic_slope_change / inflation
-        return float(np.sqrt(d @ np.linalg.solve(precision, d)))
+        return float(np.sqrt(d @ np.linalg.solve(self.precision(inflation), d)))
 
     def misfits(self, noise: float, inflation: float) -> bool:
         """Whether the quadratic misfits its box (step 3): a residual sd over ``LACK_OF_FIT_RATIO`` x the
@@ -475,12 +479,11 @@ class _Surface:
                     or (self.cubic_p < LACK_OF_FIT_P and self.cubic_shift(inflation) > LACK_OF_FIT_SHIFT))
 
     def resolved(self, inflation: float) -> np.ndarray:
-        """Per axis, whether the posterior's marginal along it (of a Gaussian with the surface's curvature
-        divided by ``inflation``, negative eigenvalues clipped and the prior's precision added:
-        ``_regularised``) has its 95 % within a quarter of the box's width: such an axis's wall is not
-        what holds the posterior in. (The conditional, the diagonal alone, called the soap_mix mixture's
+        """Per axis, whether the posterior's marginal along it (of its own Gaussian, :meth:`precision`)
+        has its 95 % within a quarter of the box's width: such an axis's wall is not what holds the
+        posterior in. (The conditional, the diagonal alone, called the soap_mix mixture's
         g_b and w resolved, and the box moved along its valley without reaching its end.)"""
-        variance = np.diag(np.linalg.inv(_regularised(-2.0 * self.quadratic() / inflation)))
+        variance = np.diag(np.linalg.inv(self.precision(inflation)))
         return 1.96 * np.sqrt(variance) < 0.25
 
     def draws(self, rng, n: int) -> np.ndarray:
@@ -711,13 +714,16 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
     rng = np.random.default_rng(seed)
     design_seeds = itertools.count(settings.seed + DESIGN_SEED_OFFSET)
 
+    def rendered() -> None:
+        if progress is not None:
+            progress({"stage": "design", "nfev": model.renders})
+
     def log_l(unit, seed=settings.seed) -> float:
         values = family.from_unit(unit)
         if not family.feasible(values):
             return -1e300
         like, _ = model.score(values, photons, seed)
-        if progress is not None:
-            progress({"stage": "design", "nfev": model.renders})
+        rendered()
         return like.log_likelihood
 
     # 1. the sampler's coordinates: those the log-likelihood's curvature at the fit's optimum is
@@ -740,8 +746,7 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
     # the residuals' correlation (RAW) at the optimum, and the noise of one render's log-likelihood there
     z0 = coords.from_unit(x0)
     _, correlation = _optimum_and_correlation(model, family.from_unit(x0), photons, settings.seed)
-    if progress is not None:
-        progress({"stage": "design", "nfev": model.renders})
+    rendered()
     inflation = correlation.inflation
     if inflation > 1.0:
         notes.append(f"residuals correlated beyond the noise model (block-sum excess "
@@ -824,7 +829,6 @@ def sample_posterior(measurement: Measurement, family: Family, fit: FitResult,
                      f"{[coords.names[i] for i in np.where(refine)[0]]}")
 
     centres = np.array(run.centres)
-    centres = np.array(centres)
     forward_model_sigma = {n: float(v) for n, v in zip(coords.names, np.std(centres, axis=0, ddof=1))}
     notes.append(f"surface: a quadratic through {surface.points} renders of independent seeds (residual sd "
                  f"{surface.residual_sd:.3g} in log L; one render's noise at the optimum {noise:.3g}); the "
