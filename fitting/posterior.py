@@ -464,7 +464,8 @@ class _Surface:
         """How far the pure cubic terms move the quadratic's peak, in sd of the posterior's own Gaussian
         (:meth:`precision`). A cubic c s^3 over the box projects onto the slope (by 3/5 for a uniform
         design): the quadratic's slope differs from the cubic fit's by ``cubic_slope_change`` = d, its
-        peak by H^-1 d / inflation, H the posterior's precision; that shift's Mahalanobis length is sqrt(d^T H^-1 d) / inflation."""
+        peak by H^-1 d / inflation, H the posterior's precision; that shift's Mahalanobis length is
+        sqrt(d^T H^-1 d) / inflation."""
         if self.cubic_slope_change is None:
             return 0.0
         d = self.cubic_slope_change / inflation
